@@ -1,0 +1,1 @@
+"""Device drivers: bytes and frames to typed, timestamped readings. Each takes an open transport."""

@@ -1,0 +1,2 @@
+"""Pure computation: units, the static roll model, CG-height estimators, parameter estimation,
+uncertainty and the verdict. Imports nothing else of the project."""
