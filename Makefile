@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 run: venv
-	$(VENV)/bin/station --help
+	$(VENV)/bin/station solve config/vehicles/test1.toml
 
 lint: venv
 	$(VENV)/bin/ruff check .

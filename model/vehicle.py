@@ -62,6 +62,10 @@ class SpringTable:
         """The same spring with every force multiplied (a stiffer or softer spring)."""
         return SpringTable(self.deflection, tuple(f * force_factor for f in self.force))
 
+    def stiffened(self, factor: float) -> SpringTable:
+        """A spring `factor` times stiffer: the same forces at deflections divided by `factor`."""
+        return SpringTable(tuple(d / factor for d in self.deflection), self.force)
+
     def static_deflection(self, load_n: float) -> float:
         """Deflection (m) at which the spring carries `load_n` (N, > 0), by inverse interpolation."""
         d, f = self.deflection, self.force

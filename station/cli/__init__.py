@@ -30,6 +30,14 @@ COMMANDS: dict[str, str] = {
 EXIT_USER_ERROR = 2
 
 
+class UsageError(ValueError):
+    """A bad command-line value: the message says what is wrong and what to give instead."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.user_message = message
+
+
 def _load(name: str):  # type: ignore[no-untyped-def]
     try:
         return importlib.import_module(COMMANDS[name])
