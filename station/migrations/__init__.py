@@ -1,0 +1,1 @@
+"""Alembic migration scripts of the station log (configured from code by station.log.migrate)."""

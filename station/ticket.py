@@ -1,0 +1,498 @@
+"""The inspection ticket: plain text for an 80-column line printer, a one-page PDF, and printer backends.
+
+The sequencer fills a TicketData (SI inside: N, m; the threshold as a fraction of g) and calls
+``issue_ticket``, which closes the inspection with the ticket's verdict if needed, seals it, prints the seal on
+the ticket, stores text and PDF in the log and hands them to a printer backend on a worker thread.
+
+Backends, chosen by name: ``file`` (writes .txt and .pdf into a directory), ``lp`` (CUPS, subprocess with a
+timeout), ``escpos`` (receipt printer via python-escpos, imported only when used).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import shutil
+import subprocess
+import textwrap
+import threading
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Protocol
+
+from model.units import G0
+from station.errors import StationError
+from station.log.models import Outcome
+from station.log.repository import LogRepository
+from station.log.seal import SEAL_PLACEHOLDER, SEAL_PREFIX_LEN
+
+log = logging.getLogger(__name__)
+
+WIDTH = 80
+LP_TIMEOUT_S = 20.0
+
+
+class TicketError(StationError):
+    """The ticket cannot be made from the data given; the message names the field."""
+
+
+class PrintError(StationError):
+    """The ticket could not be printed; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class TicketGroup:
+    """One axle group as weighed. Loads in N (shown in kg), track in m."""
+
+    name: str
+    axles: int
+    high_n: float | None
+    low_n: float | None
+    track_m: float | None = None
+    note: str | None = None  # e.g. why it was not tilted
+
+    @property
+    def load_n(self) -> float | None:
+        return None if self.high_n is None or self.low_n is None else self.high_n + self.low_n
+
+
+@dataclass(frozen=True)
+class TicketCg:
+    """CG height of one unit (m above ground): apparent (rigid-body, from the tilt) and model-consistent."""
+
+    label: str
+    apparent_m: float | None
+    model_m: float | None
+
+
+@dataclass(frozen=True)
+class TicketData:
+    """Everything a ticket shows. Thresholds are lateral acceleration at first wheel lift, in g (fraction)."""
+
+    station_id: str
+    station_name: str
+    time: datetime
+    operator: str
+    vehicle_id: str
+    verdict: Outcome | str
+    reason: str | None = None  # required for NOT_ASSESSED and ABORTED
+    inspection_id: int | None = None
+    plate: str | None = None
+    permit: str | None = None
+    vehicle_class: str = "general"
+    groups: tuple[TicketGroup, ...] = ()
+    cg: tuple[TicketCg, ...] = ()
+    threshold_g: float | None = None
+    threshold_lo_g: float | None = None  # 95 % interval
+    threshold_hi_g: float | None = None
+    limit_g: float | None = None
+    limit_source: str | None = None
+    would_pass_cg_m: float | None = None  # highest trailer CG height that meets the limit
+    would_pass_lower_by_m: float | None = None  # equivalent lowering of the load
+    would_pass_note: str | None = None
+    seal_hash: str | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            v = Outcome(str(self.verdict).upper())
+        except ValueError:
+            raise TicketError(
+                f"ticket: unknown verdict {self.verdict!r}", f"use one of {', '.join(o.value for o in Outcome)}"
+            ) from None
+        object.__setattr__(self, "verdict", v)
+        if v in (Outcome.NOT_ASSESSED, Outcome.ABORTED) and not (self.reason and self.reason.strip()):
+            raise TicketError(f"ticket: a {v.value} ticket must carry the reason")
+        if v in (Outcome.PASS, Outcome.FAIL, Outcome.REFER):
+            needed = ("threshold_g", "threshold_lo_g", "threshold_hi_g", "limit_g")
+            missing = [n for n in needed if getattr(self, n) is None]
+            if missing:
+                raise TicketError(f"ticket: a {v.value} verdict needs {', '.join(missing)}")
+        if self.time.tzinfo is None:
+            object.__setattr__(self, "time", self.time.replace(tzinfo=UTC))
+
+
+# --- text ------------------------------------------------------------------------------------
+def _kg(n: float | None) -> str:
+    return "-" if n is None else f"{n / G0:,.0f}"
+
+
+def _m(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def _g(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _field(label: str, value: str, width: int) -> list[str]:
+    head = f"{label:<11}: "
+    return textwrap.wrap(
+        value or "-",
+        width,
+        initial_indent=head,
+        subsequent_indent=" " * len(head),
+        break_long_words=True,
+        break_on_hyphens=False,
+    ) or [head.rstrip()]
+
+
+_VERDICT_TEXT = {
+    Outcome.PASS: "PASS - meets the rollover threshold limit",
+    Outcome.FAIL: "FAIL - below the rollover threshold limit",
+    Outcome.REFER: "REFER - marginal: send for a full tilt-table test",
+    Outcome.NOT_ASSESSED: "NOT ASSESSED",
+    Outcome.ABORTED: "ABORTED",
+}
+
+
+def render_text(data: TicketData, width: int = WIDTH) -> str:
+    """The ticket as plain text, no line longer than ``width`` (>= 60) characters."""
+    if width < 60:
+        raise TicketError(f"ticket width must be at least 60 columns, got {width}")
+    rule, thin = "=" * width, "-" * width
+    out = [rule, "TILT-DECK ROLLOVER SCREENING - INSPECTION TICKET".center(width).rstrip(), rule]
+    out += _field("Station", f"{data.station_id}  {data.station_name}".strip(), width)
+    when = data.time.strftime("%Y-%m-%d %H:%M:%S %Z").strip()
+    out += _field("Date, time", when, width)
+    out += _field("Inspection", "-" if data.inspection_id is None else str(data.inspection_id), width)
+    out += _field("Operator", data.operator, width)
+    veh = [f"plate {data.plate}" if data.plate else "", f"id {data.vehicle_id}" if data.vehicle_id else ""]
+    veh.append(f"permit {data.permit}" if data.permit else "")
+    out += _field("Vehicle", "   ".join(x for x in veh if x) or "-", width)
+    out += _field("Class", data.vehicle_class, width)
+    out.append(thin)
+    if data.groups:
+        out.append(f"{'AXLE GROUP LOADS':<22}{'axles':>6}{'track m':>9}{'high kg':>11}{'low kg':>11}{'total kg':>11}")
+        for g in data.groups:
+            out.append(
+                f"  {g.name[:20]:<20}{g.axles:>6}{_m(g.track_m):>9}{_kg(g.high_n):>11}{_kg(g.low_n):>11}"
+                f"{_kg(g.load_n):>11}"
+            )
+            if g.note:
+                out += textwrap.wrap(g.note, width, initial_indent="    note: ", subsequent_indent=" " * 10)
+        out.append(thin)
+    if data.cg:
+        out.append(f"{'CG HEIGHT (m above ground)':<30}{'measured (apparent)':>22}{'model-consistent':>20}")
+        for c in data.cg:
+            out.append(f"  {c.label[:28]:<28}{_m(c.apparent_m):>22}{_m(c.model_m):>20}")
+        out.append(thin)
+    if data.threshold_g is not None:
+        out += _field(
+            "Threshold",
+            f"{_g(data.threshold_g)} g lateral acceleration at first wheel lift "
+            f"(95% interval {_g(data.threshold_lo_g)} to {_g(data.threshold_hi_g)} g)",
+            width,
+        )
+    if data.limit_g is not None:
+        out += _field("Limit", f"{_g(data.limit_g)} g   source: {data.limit_source or 'not stated'}", width)
+    out.append(rule)
+    verdict = Outcome(data.verdict)
+    out += textwrap.wrap(f"VERDICT: {_VERDICT_TEXT[verdict]}", width)
+    if data.reason:
+        out += _field("Reason", data.reason, width)
+    wp: list[str] = []
+    if data.would_pass_cg_m is not None:
+        wp.append(f"trailer CG height at most {_m(data.would_pass_cg_m)} m")
+    if data.would_pass_lower_by_m is not None:
+        wp.append(f"i.e. the load lowered by {_m(data.would_pass_lower_by_m)} m")
+    if data.would_pass_note:
+        wp.append(data.would_pass_note)
+    if wp:
+        out += _field("Would pass", ", ".join(wp), width)
+    out.append(rule)
+    seal = data.seal_hash[:SEAL_PREFIX_LEN] if data.seal_hash else SEAL_PLACEHOLDER
+    out += _field("Seal", f"sha256 {seal}   (check it against the log: station verify-log)", width)
+    return "\n".join(line.rstrip() for line in out) + "\n"
+
+
+# --- PDF -------------------------------------------------------------------------------------
+def _latin1(s: str) -> str:
+    return s.encode("latin-1", "replace").decode("latin-1")  # the PDF core fonts are Latin-1 only
+
+
+def build_pdf(data: TicketData) -> Any:
+    """The one-page PDF as an fpdf.FPDF document (call .output() for bytes)."""
+    from fpdf import FPDF
+
+    lines = render_text(data).splitlines()[3:]  # the title is drawn separately
+    pdf = FPDF(orientation="P", unit="mm", format="A4")
+    pdf.set_auto_page_break(False)
+    pdf.set_margins(15, 15, 15)
+    pdf.add_page()
+    pdf.set_title(_latin1(f"Inspection ticket {data.inspection_id or ''}".strip()))
+    pdf.set_font("Helvetica", "B", 15)
+    pdf.cell(0, 9, "Tilt-deck rollover screening - inspection ticket", new_x="LMARGIN", new_y="NEXT")
+    pdf.set_font("Helvetica", "B", 13)
+    pdf.cell(0, 8, _latin1(f"Verdict: {_VERDICT_TEXT[Outcome(data.verdict)]}"), border=1, new_x="LMARGIN", new_y="NEXT")
+    pdf.ln(3)
+    avail_mm = pdf.h - pdf.get_y() - 15
+    size_pt = 9.0
+    # shrink the body so that it always fits on the one page
+    while size_pt > 4 and len(lines) * size_pt * 0.3528 * 1.25 > avail_mm:
+        size_pt -= 0.5
+    pdf.set_font("Courier", "", size_pt)
+    line_h = size_pt * 0.3528 * 1.25
+    for line in lines:
+        pdf.cell(0, line_h, _latin1(line), new_x="LMARGIN", new_y="NEXT")
+    return pdf
+
+
+def render_pdf(data: TicketData) -> bytes:
+    return bytes(build_pdf(data).output())
+
+
+# --- printers --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PrintJob:
+    name: str  # file-name safe job name, e.g. "ticket-000042"
+    text: str
+    pdf: bytes | None = None
+
+
+@dataclass(frozen=True)
+class PrintOutcome:
+    ok: bool
+    backend: str
+    message: str
+    paths: tuple[str, ...] = ()
+
+
+class PrinterBackend(Protocol):
+    name: str
+
+    def print_ticket(self, job: PrintJob) -> PrintOutcome:
+        """Print the job or raise PrintError."""
+        ...
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name) or "ticket"
+
+
+class FileBackend:
+    """Writes NAME.txt (and NAME.pdf) into a directory."""
+
+    name = "file"
+
+    def __init__(self, directory: str | Path):
+        self.directory = Path(directory)
+
+    def print_ticket(self, job: PrintJob) -> PrintOutcome:
+        base = _safe_name(job.name)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            paths = [self.directory / f"{base}.txt"]
+            paths[0].write_text(job.text, encoding="utf-8")
+            if job.pdf is not None:
+                paths.append(self.directory / f"{base}.pdf")
+                paths[1].write_bytes(job.pdf)
+        except OSError as exc:
+            raise PrintError(
+                f"cannot write the ticket into {self.directory}: {exc.strerror}", "check the ticket folder"
+            ) from None
+        return PrintOutcome(True, self.name, f"written to {paths[0]}", tuple(str(p) for p in paths))
+
+
+class LpBackend:
+    """CUPS ``lp``: sends the text (or the PDF) to a printer, waiting at most ``timeout_s``."""
+
+    name = "lp"
+
+    def __init__(
+        self, printer: str | None = None, *, send: str = "text", timeout_s: float = LP_TIMEOUT_S, command: str = "lp"
+    ):
+        if send not in ("text", "pdf"):
+            raise PrintError(f"lp backend: send must be 'text' or 'pdf', got {send!r}")
+        self.printer, self.send, self.timeout_s, self.command = printer, send, timeout_s, command
+
+    def print_ticket(self, job: PrintJob) -> PrintOutcome:
+        exe = shutil.which(self.command)
+        if exe is None:
+            raise PrintError(
+                f"the CUPS command '{self.command}' is not installed",
+                "install the CUPS client (apt install cups-client) or configure the file backend",
+            )
+        argv = [exe, "-t", job.name]
+        if self.printer:
+            argv += ["-d", self.printer]
+        data = job.pdf if self.send == "pdf" and job.pdf is not None else job.text.encode("utf-8")
+        argv.append("-")
+        try:
+            proc = subprocess.run(argv, input=data, capture_output=True, timeout=self.timeout_s, check=False)
+        except subprocess.TimeoutExpired:
+            raise PrintError(
+                f"lp did not answer within {self.timeout_s:g} s", "check the printer and the CUPS queue (lpstat -p)"
+            ) from None
+        except OSError as exc:
+            raise PrintError(f"cannot run {exe}: {exc.strerror}") from None
+        if proc.returncode != 0:
+            err = proc.stderr.decode("utf-8", "replace").strip() or f"exit status {proc.returncode}"
+            raise PrintError(f"lp refused the ticket: {err}", "check the printer name and the CUPS queue (lpstat -p)")
+        return PrintOutcome(True, self.name, proc.stdout.decode("utf-8", "replace").strip() or "sent to lp")
+
+
+class EscPosBackend:
+    """ESC/POS receipt printer through python-escpos (imported only here).
+
+    ``device``: ``usb:VID:PID`` (hex), ``network:HOST[:PORT]``, ``serial:DEVICE[:BAUD]`` or ``file:PATH``.
+    Lines are re-wrapped to the paper's ``width`` in characters.
+    """
+
+    name = "escpos"
+
+    def __init__(self, device: str, *, width: int = 48, cut: bool = True):
+        self.device, self.width, self.cut = device, width, cut
+
+    def _open(self) -> Any:
+        try:
+            from escpos import printer  # type: ignore[import-not-found]
+        except ImportError:
+            raise PrintError(
+                "the ESC/POS backend needs the python-escpos package, which is not installed",
+                "pip install python-escpos, or configure the file or lp backend",
+            ) from None
+        kind, _, rest = self.device.partition(":")
+        try:
+            if kind == "usb":
+                vid, pid = rest.split(":")
+                return printer.Usb(int(vid, 16), int(pid, 16))
+            if kind == "network":
+                host, _, port = rest.partition(":")
+                return printer.Network(host, port=int(port or 9100))
+            if kind == "serial":
+                dev, _, baud = rest.partition(":")
+                return printer.Serial(dev, baudrate=int(baud or 9600))
+            if kind == "file":
+                return printer.File(rest)
+        except ValueError:
+            pass
+        raise PrintError(
+            f"ESC/POS device {self.device!r} not understood",
+            "use usb:VID:PID, network:HOST[:PORT], serial:DEVICE[:BAUD] or file:PATH",
+        )
+
+    def print_ticket(self, job: PrintJob) -> PrintOutcome:
+        p = self._open()
+        lines: list[str] = []
+        for line in job.text.splitlines():
+            lines += textwrap.wrap(line, self.width) or [""]
+        try:
+            p.text("\n".join(lines) + "\n")
+            if self.cut:
+                p.cut()
+            p.close()
+        except Exception as exc:  # noqa: BLE001 - python-escpos raises many unrelated types
+            raise PrintError(f"ESC/POS printer {self.device}: {exc}", "check the printer's cable and paper") from None
+        return PrintOutcome(True, self.name, f"printed on {self.device}")
+
+
+BACKENDS: dict[str, Callable[..., PrinterBackend]] = {"file": FileBackend, "lp": LpBackend, "escpos": EscPosBackend}
+
+
+def make_backend(name: str, **options: Any) -> PrinterBackend:
+    """A backend by name with its options (file: directory; lp: printer, send, timeout_s; escpos: device, width)."""
+    factory = BACKENDS.get(name)
+    if factory is None:
+        raise PrintError(f"unknown ticket printer backend {name!r}", f"use one of {', '.join(BACKENDS)}")
+    try:
+        return factory(**options)
+    except TypeError as exc:
+        raise PrintError(f"printer backend {name!r}: bad options ({exc})") from None
+
+
+def backend_from_config(cfg: Mapping[str, Any]) -> PrinterBackend:
+    """From a station config table like ``{backend = "file", directory = "tickets"}``."""
+    opts = dict(cfg)
+    name = str(opts.pop("backend", "file"))
+    return make_backend(name, **opts)
+
+
+def print_now(backend: PrinterBackend, job: PrintJob) -> PrintOutcome:
+    """Print and report; never raises (the outcome says what went wrong)."""
+    try:
+        return backend.print_ticket(job)
+    except PrintError as exc:
+        log.warning("ticket %s not printed on %s: %s", job.name, backend.name, exc.user_message)
+        return PrintOutcome(False, backend.name, exc.user_message)
+    except Exception as exc:  # noqa: BLE001 - a printer must never take the station down
+        log.exception("ticket %s: printer backend %s failed", job.name, backend.name)
+        return PrintOutcome(False, backend.name, f"printer backend failed: {exc}")
+
+
+def print_async(
+    backend: PrinterBackend, job: PrintJob, on_done: Callable[[PrintOutcome], None] | None = None
+) -> Future[PrintOutcome]:
+    """Print on a worker thread; the future (and ``on_done``, called on that thread) gets the outcome."""
+    fut: Future[PrintOutcome] = Future()
+
+    def work() -> None:
+        outcome = print_now(backend, job)
+        if on_done is not None:
+            try:
+                on_done(outcome)
+            except Exception:  # noqa: BLE001
+                log.exception("ticket %s: print callback failed", job.name)
+        fut.set_result(outcome)
+
+    threading.Thread(target=work, name=f"print-{job.name}", daemon=True).start()
+    return fut
+
+
+# --- the log's side --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class IssuedTicket:
+    inspection_id: int
+    ticket_id: int
+    seal_hash: str
+    text: str
+    pdf: bytes
+    printing: Future[PrintOutcome] | None  # None when no backend was given
+
+
+def job_name(inspection_id: int, suffix: str = "") -> str:
+    return f"ticket-{inspection_id:06d}{suffix}"
+
+
+def issue_ticket(
+    repo: LogRepository, inspection_id: int, data: TicketData, backend: PrinterBackend | None = None
+) -> IssuedTicket:
+    """Close (with the ticket's verdict, if still open), seal, store the ticket with its seal, and print it."""
+    data = replace(data, inspection_id=inspection_id, seal_hash=None)
+    detail = repo.get_inspection(inspection_id)
+    verdict = Outcome(data.verdict)
+    if detail.summary.closed_at is None:
+        repo.close_inspection(inspection_id, verdict, data.reason)
+    elif detail.summary.outcome != verdict.value:
+        raise TicketError(
+            f"inspection {inspection_id} closed as {detail.summary.outcome} but the ticket says {verdict.value}"
+        )
+    ticket_id = repo.add_ticket(inspection_id, render_text(data))
+    seal = repo.seal(inspection_id)
+    sealed = replace(data, seal_hash=seal)
+    text, pdf = render_text(sealed), render_pdf(sealed)
+    repo.fill_ticket_seal(ticket_id, text, pdf)
+    fut = None
+    if backend is not None:
+
+        def done(outcome: PrintOutcome) -> None:
+            pdf_path = next((p for p in outcome.paths if p.endswith(".pdf")), None)
+            error = None if outcome.ok else outcome.message
+            repo.mark_printed(ticket_id, outcome.backend, error=error, pdf_path=pdf_path)
+
+        fut = print_async(backend, PrintJob(job_name(inspection_id), text, pdf), done)
+    return IssuedTicket(inspection_id, ticket_id, seal, text, pdf, fut)
+
+
+def reprint(repo: LogRepository, inspection_id: int, backend: PrinterBackend) -> PrintOutcome:
+    """Print the stored (sealed) ticket of an inspection again; waits for the backend."""
+    detail = repo.get_inspection(inspection_id)
+    if not detail.tickets:
+        raise TicketError(f"inspection {inspection_id} has no ticket to reprint (it was never closed with a ticket)")
+    t = detail.tickets[-1]
+    outcome = print_now(backend, PrintJob(job_name(inspection_id, "-reprint"), t.text, t.pdf))
+    pdf_path = next((p for p in outcome.paths if p.endswith(".pdf")), None)
+    repo.mark_printed(t.id, outcome.backend, error=None if outcome.ok else outcome.message, pdf_path=pdf_path)
+    return outcome
