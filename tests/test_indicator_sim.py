@@ -257,9 +257,14 @@ def test_zero_with_a_load_on_the_deck_is_refused(live):
 def test_set_rate_changes_the_frame_period(live):
     _, drv, _ = live
     drv.set_rate(50)
+    # frames already in flight at 100 Hz may still arrive after the acknowledgement: skip them
+    gaps = []
     a = next_sample(drv)
-    b = next_sample(drv)
-    assert b.device_t_s - a.device_t_s == pytest.approx(0.02)
+    for _ in range(10):
+        b = next_sample(drv)
+        gaps.append(b.device_t_s - a.device_t_s)
+        a = b
+    assert gaps[-3:] == pytest.approx([0.02, 0.02, 0.02])
     assert drv.health().rate_hz == 50
 
 
