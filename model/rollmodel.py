@@ -261,12 +261,11 @@ class _ArrayOps:
 def spring_force(d_tab: Array, f_tab: Array, delta: Array) -> tuple[Array, Array]:
     """Piecewise-linear spring: force (N) and stiffness (N/m) at compression delta (N,), end segments extended."""
     k = d_tab.shape[1]
-    seg = np.sum(delta[:, None] >= d_tab[:, 1 : k - 1], axis=1)[:, None]  # 0 .. k-2
-    d0 = np.take_along_axis(d_tab, seg, 1)[:, 0]
-    d1 = np.take_along_axis(d_tab, seg + 1, 1)[:, 0]
-    f0 = np.take_along_axis(f_tab, seg, 1)[:, 0]
-    f1 = np.take_along_axis(f_tab, seg + 1, 1)[:, 0]
-    stiff = (f1 - f0) / (d1 - d0)
+    seg = (delta[:, None] >= d_tab[:, 1 : k - 1]).sum(axis=1)  # 0 .. k-2
+    rows = np.arange(d_tab.shape[0])
+    d0 = d_tab[rows, seg]
+    f0 = f_tab[rows, seg]
+    stiff = (f_tab[rows, seg + 1] - f0) / (d_tab[rows, seg + 1] - d0)
     return f0 + (delta - d0) * stiff, stiff
 
 
@@ -614,17 +613,18 @@ def newton(
 
     Returns (z, converged (N,) bool). Damped: a step that does not reduce the residual is halved, down to
     1/32; if none reduces it the full step is taken (a kink of the piecewise-linear laws), and Newton goes on.
+    Vehicles that have converged drop out of the iteration.
     """
     z = z.copy()
     scale = residual_scale(P)
     G, J = equations(P, z)
+    assert J is not None
     err = np.max(np.abs(G) / scale, axis=1)
     done = err < tol
     for _ in range(max_iter):
         if done.all():
             break
         act = np.flatnonzero(~done)
-        assert J is not None
         Ja = J[act][:, :, unknowns]
         try:
             dx = np.linalg.solve(Ja, -G[act][:, :, None])[:, :, 0]
@@ -632,25 +632,26 @@ def newton(
             dx = np.stack([np.linalg.lstsq(m, -g, rcond=None)[0] for m, g in zip(Ja, G[act], strict=True)])
         Pa = subset(P, act)
         z_act = z[act]
-        new = z_act.copy()
-        new[:, unknowns] += dx
-        pending = np.ones(len(act), dtype=bool)
-        frac = 1.0
-        for _half in range(6):
-            trial = z_act[pending].copy()
-            trial[:, unknowns] += frac * dx[pending]
-            Gt, _ = equations(subset(Pa, pending), trial, want_jacobian=False)
-            et = np.max(np.abs(Gt) / scale[act][pending], axis=1)
-            ok = et < err[act][pending]
-            idx = np.flatnonzero(pending)
-            new[idx[ok]] = trial[ok]
-            pending[idx[ok]] = False
-            if not pending.any():
-                break
+        new_z = z_act.copy()
+        new_z[:, unknowns] += dx
+        new_G, new_J = equations(Pa, new_z)
+        assert new_J is not None
+        new_err = np.max(np.abs(new_G) / scale[act], axis=1)
+        worse = np.flatnonzero(~(new_err < err[act]))
+        frac = 0.5
+        while worse.size and frac > 1.0 / 64:
+            trial = z_act[worse].copy()
+            trial[:, unknowns] += frac * dx[worse]
+            Pw = subset(Pa, worse)
+            Gt, Jt = equations(Pw, trial)
+            assert Jt is not None
+            et = np.max(np.abs(Gt) / scale[act][worse], axis=1)
+            ok = et < err[act][worse]
+            idx = worse[ok]
+            new_z[idx], new_G[idx], new_J[idx], new_err[idx] = trial[ok], Gt[ok], Jt[ok], et[ok]
+            worse = worse[~ok]
             frac *= 0.5
-        z[act] = new
-        G, J = equations(P, z)
-        err = np.max(np.abs(G) / scale, axis=1)
+        z[act], G[act], J[act], err[act] = new_z, new_G, new_J, new_err
         done = err < tol
     return z, done
 

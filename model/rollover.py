@@ -382,18 +382,24 @@ def first_lift_many(
     bracketed = np.zeros(n, dtype=bool)
     failed = np.zeros(n, dtype=bool)
     z_prev = z.copy()
-    n_steps = int(math.ceil(max_trailer_roll_deg / step_deg))
-    for _ in range(n_steps):
+    h = np.full(n, step)
+    p3_max = max_trailer_roll_deg * DEG
+    for _ in range(8 * int(math.ceil(max_trailer_roll_deg / step_deg))):
         if not active.any():
             break
         idx = np.flatnonzero(active)
         Pa = rm.subset(P, idx)
-        guess = 2 * z[idx] - z_prev[idx]
-        guess[:, rm.IDX_P3] = z[idx, rm.IDX_P3] + step
+        ratio = h[idx] / np.maximum(z[idx, rm.IDX_P3] - z_prev[idx, rm.IDX_P3], 1e-12)
+        guess = z[idx] + (z[idx] - z_prev[idx]) * np.where(z[idx, rm.IDX_P3] > 0, ratio, 0.0)[:, None]
+        guess[:, rm.IDX_P3] = z[idx, rm.IDX_P3] + h[idx]
         zn, okn = rm.newton(Pa, guess, rm.PATH_UNKNOWNS)
         mn = rm.lift_margins(Pa, zn).min(axis=1)
-        failed[idx[~okn]] = True
-        active[idx[~okn]] = False
+        # a failed step is retried at half the step (a kink of the piecewise laws), down to step/64
+        retry = ~okn & (h[idx] > step / 64)
+        h[idx[retry]] /= 2
+        gave_up = ~okn & ~retry
+        failed[idx[gave_up]] = True
+        active[idx[gave_up]] = False
         cross = okn & (mn <= 0)
         ci = idx[cross]
         lo_z[ci], lo_m[ci] = z[ci], m[ci]
@@ -404,6 +410,8 @@ def first_lift_many(
         gi = idx[go]
         z_prev[gi] = z[gi]
         z[gi], m[gi] = zn[go], mn[go]
+        h[gi] = step
+        active[gi[z[gi, rm.IDX_P3] >= p3_max]] = False
     # Illinois iteration on the trailer roll within each bracket
     bi = np.flatnonzero(bracketed)
     ay = np.full(n, np.nan)
@@ -415,28 +423,27 @@ def first_lift_many(
         fa, fb = lo_m[bi], hi_m[bi]
         side = np.zeros(bi.size, dtype=int)
         best = b_z.copy()
+        live = np.ones(bi.size, dtype=bool)
         for _ in range(60):
-            xa, xb = a_z[:, rm.IDX_P3], b_z[:, rm.IDX_P3]
-            if np.all(np.abs(xb - xa) < xtol_rad):
+            li = np.flatnonzero(live)
+            if li.size == 0:
                 break
-            t = np.clip(fa / (fa - fb), 0.02, 0.98)
-            guess = a_z + t[:, None] * (b_z - a_z)
-            zc, okc = rm.newton(Pb, guess, rm.PATH_UNKNOWNS)
-            fc = rm.lift_margins(Pb, zc).min(axis=1)
-            best = zc
-            left = fc * fa > 0  # root between c and b
+            fa_l, fb_l = fa[li], fb[li]
+            t = np.clip(fa_l / (fa_l - fb_l), 0.02, 0.98)
+            guess = a_z[li] + t[:, None] * (b_z[li] - a_z[li])
+            zc, okc = rm.newton(rm.subset(Pb, li), guess, rm.PATH_UNKNOWNS)
+            fc = rm.lift_margins(rm.subset(Pb, li), zc).min(axis=1)
+            best[li] = zc
+            failed[bi[li[~okc]]] = True
+            left = fc * fa_l > 0  # the root lies between c and b
             # Illinois: halve the retained end's value when the same side is kept twice
-            fb = np.where(left & (side == 1), fb / 2, fb)
-            fa = np.where(~left & (side == -1), fa / 2, fa)
-            a_z = np.where(left[:, None], zc, a_z)
-            fa = np.where(left, fc, fa)
-            b_z = np.where(left[:, None], b_z, zc)
-            fb = np.where(left, fb, fc)
-            side = np.where(left, 1, -1)
-            failed[bi[~okc]] = True
-            converged_here = np.abs(fc) < 1e-10
-            if converged_here.all():
-                break
+            fb[li] = np.where(left & (side[li] == 1), fb_l / 2, fb_l)
+            fa[li] = np.where(~left & (side[li] == -1), fa_l / 2, fa_l)
+            a_z[li[left]], fa[li[left]] = zc[left], fc[left]
+            b_z[li[~left]], fb[li[~left]] = zc[~left], fc[~left]
+            side[li] = np.where(left, 1, -1)
+            width = np.abs(b_z[li, rm.IDX_P3] - a_z[li, rm.IDX_P3])
+            live[li] = ~((np.abs(fc) < 1e-9) | (width < xtol_rad) | ~okc)
         ay[bi] = best[:, rm.IDX_A]
         roll[bi] = best[:, rm.IDX_P3]
         axle[bi] = np.argmin(rm.lift_margins(Pb, best), axis=1) + 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from . import rollmodel as rm
+from .units import DEG
 from .vehicle import Vehicle
 
 Array = NDArray[np.float64]
@@ -65,19 +66,8 @@ def _solve_scalar(P: rm.ModelArrays, theta: float, guess: Array | None = None) -
     start = z[0] if guess is None else guess.copy()
     start[rm.IDX_A] = math.tan(theta)
     out, ok = sysm.newton(start, rm.TILT_UNKNOWNS)
-    if not ok:
-        # continuation from the level deck in small steps
-        zc = z[0].copy()
-        for frac in np.linspace(0.1, 1.0, 10):
-            Pf, _ = _tilted(P, np.array([theta * frac]))
-            sf = rm.ScalarSystem(Pf)
-            zc[rm.IDX_A] = math.tan(theta * frac)
-            zc, ok = sf.newton(zc, rm.TILT_UNKNOWNS)
-            if not ok:
-                break
-        out = zc
-    if not ok:
-        raise TiltError(f"no static equilibrium at a deck angle of {math.degrees(theta):.2f} deg: the vehicle tips")
+    if not ok:  # follow the tilting path (through snap-throughs) to this angle
+        out = tilt_states(P, np.array([theta]))[0]
     return sysm, out
 
 
@@ -109,8 +99,26 @@ def tilt_loads_arrays(P: rm.ModelArrays, thetas: Array) -> tuple[Array, Array, r
         P = _repeat(P, thetas.size)
     Pt, z = _tilted(P, thetas)
     z, ok = rm.newton(Pt, z, rm.TILT_UNKNOWNS)
+    if not ok.all():
+        z, ok = _path_fallback(P, thetas, z, ok)
     F = rm.tyre_forces(Pt, z)
     return F[:, :, :2].sum(axis=2), F[:, :, 2:].sum(axis=2), ok
+
+
+def _path_fallback(P: rm.ModelArrays, thetas: Array, z: Array, ok: rm.Index) -> tuple[Array, rm.Index]:
+    """Solve the failed (vehicle, angle) pairs by following the tilt path of each vehicle concerned."""
+    z = z.copy()
+    ok = ok.copy()
+    bad = np.flatnonzero(~ok)
+    # group the failures by identical vehicle rows (P may hold one vehicle repeated per angle)
+    for k in bad:
+        Pk = rm.subset(P, np.array([k]))
+        try:
+            z[k] = tilt_states(Pk, np.array([thetas[k]]))[0]
+            ok[k] = True
+        except TiltError:
+            ok[k] = False
+    return z, ok
 
 
 def _repeat(P: rm.ModelArrays, n: int) -> rm.ModelArrays:
@@ -172,3 +180,102 @@ def tilt_lift_angle(vehicle: Vehicle, max_deg: float = 45.0) -> tuple[float, int
     sysm, z = _solve_scalar(P, theta)
     m = sysm.lift_margins(z)
     return float(theta), int(np.argmin(m)) + 1
+
+
+# --- the tilting path: follows the vehicle through snap-throughs (e.g. fifth wheel separation and lash) ---
+
+
+class _TiltPath:
+    """Equilibrium on the deck parametrised by the trailer roll p3, with the deck angle theta unknown.
+
+    Tilting up, the vehicle follows this path; where theta(p3) has a local maximum (a snap-through) it jumps
+    forward to the next point of the path at the same angle, so the physical state at a deck angle is the
+    first point of the path that reaches it."""
+
+    def __init__(self, P: rm.ModelArrays):
+        self.C = rm.columns(P, scalar=True)
+        self.scale = float(P.W[0].sum())
+        self.unknowns = np.arange(1, 15)  # coordinates but p3
+
+    def _eval(self, z: Array, theta: float) -> tuple[Array, Array]:
+        c, t = math.cos(theta), math.tan(theta)
+        zz = z.copy()
+        zz[rm.IDX_A] = t
+        jac: dict[tuple[int, int], Any] = {}
+        G = np.array(rm.generic_equations(rm._FloatOps, replace(self.C, load_scale=c), zz.tolist(), jac))
+        G_el = np.array(rm.generic_equations(rm._FloatOps, replace(self.C, load_scale=0.0), zz.tolist(), None))
+        J = np.zeros((rm.N_EQ, rm.N_Z))
+        for (e, v), val in jac.items():
+            J[e, v] = val
+        loads = (G - G_el) / c
+        dtheta = J[:, rm.IDX_A] / (c * c) - loads * math.sin(theta)
+        A = np.column_stack([dtheta, J[:, self.unknowns]])
+        return G, A
+
+    def solve(self, p3: float, z: Array, theta: float) -> tuple[Array, float, bool]:
+        z = z.copy()
+        z[rm.IDX_P3] = p3
+        for _ in range(40):
+            G, A = self._eval(z, theta)
+            err = float(np.max(np.abs(G))) / self.scale
+            if err < 1e-11:
+                return z, theta, True
+            try:
+                dx = np.linalg.solve(A, -G)
+            except np.linalg.LinAlgError:
+                return z, theta, False
+            theta += float(dx[0])
+            z[self.unknowns] += dx[1:]
+            if not (0.0 <= theta < 1.2):
+                return z, theta, False
+        return z, theta, False
+
+    def walk(
+        self, theta_max: float, step: float = 0.25 * DEG, p3_max: float = 30 * DEG
+    ) -> list[tuple[float, float, Array]]:
+        """Points (p3, theta, z) from the level deck until theta first reaches theta_max."""
+        z = np.zeros(rm.N_Z)
+        pts = [(0.0, 0.0, z)]
+        theta, p3, h = 0.0, 0.0, step
+        while pts[-1][1] < theta_max and p3 < p3_max:
+            guess = pts[-1][2]
+            th_guess = (
+                pts[-1][1]
+                if len(pts) < 2
+                else pts[-1][1] + (pts[-1][1] - pts[-2][1]) * h / max(pts[-1][0] - pts[-2][0], 1e-12)
+            )
+            zn, thn, ok = self.solve(p3 + h, guess, max(th_guess, 0.0))
+            if not ok:
+                if h > step / 64:
+                    h /= 2
+                    continue
+                raise TiltError(f"the tilt path ends at a trailer roll of {math.degrees(p3):.2f} deg")
+            p3 += h
+            h = step
+            theta = thn
+            pts.append((p3, theta, zn))
+        return pts
+
+
+def tilt_states(P: rm.ModelArrays, thetas: Array) -> Array:
+    """Equilibrium states (N,16) of one vehicle at deck angles `thetas` reached by tilting up from level."""
+    th = np.asarray(thetas, dtype=float)
+    path = _TiltPath(P)
+    pts = path.walk(float(th.max()) if th.size else 0.0)
+    ths = np.array([p[1] for p in pts])
+    reached = np.maximum.accumulate(ths)  # the deck only tilts up: jump forward past local maxima
+    out = np.empty((th.size, rm.N_Z))
+    for k, target in enumerate(th):
+        j = int(np.searchsorted(reached, target))
+        j = min(max(j, 1), len(pts) - 1)
+        lo, hi = pts[j - 1], pts[j]
+        w = 0.0 if hi[1] == lo[1] else min(max((target - lo[1]) / (hi[1] - lo[1]), 0.0), 1.0)
+        guess = lo[2] + w * (hi[2] - lo[2])
+        Pt = P.scaled_loads(math.cos(target))
+        sysm = rm.ScalarSystem(Pt)
+        guess[rm.IDX_A] = math.tan(target)
+        z, ok = sysm.newton(guess, rm.TILT_UNKNOWNS)
+        if not ok:
+            raise TiltError(f"no static equilibrium at a deck angle of {math.degrees(target):.2f} deg")
+        out[k] = z
+    return out

@@ -1,0 +1,708 @@
+"""From one inspection recording to a verdict: CG heights, the vehicle, the threshold with its uncertainty.
+
+Pipeline (docs/measurement.md):
+1. apparent (rigid-body) CG height of each tilted group from its tilt samples (model.cg, method vi with intercept);
+2. the full vehicle from measurements, operator entries and catalogues (model.estimate, report section 3);
+3. the model-consistent trailer CG height ZS3: the value for which the roll model in tilt mode, with this
+   vehicle's tyres and suspensions, reproduces the measured load-transfer slopes of both tilted groups;
+4. the threshold (lateral acceleration at first wheel lift) and a Monte Carlo 95% interval: every uncertain
+   input is drawn from its precision and ZS3 is re-inferred for each draw from the same measured slopes (through
+   the linearised inversion), so compliance errors and the CG they imply stay correlated;
+5. tornado list, the report's worst-case sum, the verdict against the vehicle class's limit, and what would pass.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import rollmodel as rm
+from .cg import CgAnalysis, CgError, CgOptions, analyse_tilt, vi_xy
+from .estimate import EstimatedVehicle, EstimationError, estimate_vehicle
+from .precision import Precision
+from .recording import GroupRecord, Recording
+from .rollover import first_lift_many
+from .tilt import _repeat
+from .units import DEG
+from .vehicle import SpringTable, Vehicle, VehicleError
+
+Array = NDArray[np.float64]
+TILTED_GROUPS = ("tractor_rear", "trailer")
+_AXLE_OF = {"front": 0, "tractor_rear": 1, "trailer": 2}
+SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1"})
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """The minimum static rollover threshold a vehicle class must meet, g, with where it comes from."""
+
+    vehicle_class: str
+    limit_g: float
+    source: str
+
+
+DEFAULT_THRESHOLDS: dict[str, Threshold] = {
+    "general": Threshold("general", 0.35, "NZ VDAM Rule; Australian PBS (SRT >= 0.35 g)"),
+    "dangerous_goods": Threshold("dangerous_goods", 0.40, "NZ VDAM Rule; Australian PBS, dangerous goods tankers"),
+    "bus": Threshold("bus", 0.40, "Australian PBS, buses and coaches"),
+}
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    mc_samples: int = 600
+    seed: int = 20261212
+    confidence: float = 0.95
+    sigma_per_precision: float = 1.0 / 1.96  # a precision is the half-width of a 95% band
+    slope_systematic_rel: float = 0.005  # floor on the measured-slope uncertainty (hysteresis, sensor), relative
+    cg_options: CgOptions = field(default_factory=CgOptions)
+    policy: str = "interval"  # PASS if lower bound >= limit, FAIL if upper bound < limit, else REFER
+    trailer_tare_sprung_kg: float = 5500.0  # empty trailer sprung mass, for the load-height equivalent
+    invert: bool = True  # False: give the apparent height to the model (the report's way), for comparison
+
+
+class AnalysisError(ValueError):
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.user_message = message
+
+
+@dataclass(frozen=True)
+class GroupCg:
+    group: str
+    apparent_z_m: float
+    apparent_se_m: float
+    z_over_t: float
+    z_over_t_se: float
+    track_m: float
+    rigid_body_ok: bool
+    rigid_body_reason: str
+    model_z_m: float | None  # the model-consistent sprung-mass CG height this group's data imply (ZS3 / ZS2)
+    model_slope: float | None  # the roll model's load-transfer slope at the final vehicle
+    analysis: CgAnalysis = field(repr=False)
+
+
+@dataclass(frozen=True)
+class TornadoItem:
+    parameter: str
+    description: str
+    precision_rel: float
+    effect_g: float  # half the change of the threshold between the parameter at -/+ its precision
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    assessed: bool
+    reason: str | None
+    verdict: str  # PASS | FAIL | REFER | NOT_ASSESSED
+    vehicle_class: str
+    limit: Threshold
+    threshold_g: float = math.nan
+    interval_g: tuple[float, float] = (math.nan, math.nan)
+    worst_case_g: tuple[float, float] = (math.nan, math.nan)
+    first_lift_axle: int = 0
+    cg: tuple[GroupCg, ...] = ()
+    zs3_model_m: float | None = None
+    zs3_model_se_m: float | None = None
+    threshold_rigid_cg_g: float | None = None  # the report's way: the apparent height given to the model
+    tornado: tuple[TornadoItem, ...] = ()
+    would_pass_zs3_m: float | None = None
+    would_pass_lower_load_by_m: float | None = None
+    estimate: EstimatedVehicle | None = field(default=None, repr=False)
+    vehicle: Vehicle | None = field(default=None, repr=False)
+    mc_thresholds: Array | None = field(default=None, repr=False)
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        fits = []
+        for g in self.cg:
+            passes = []
+            for name in ("up", "down"):
+                p = g.analysis.passes.get(name)
+                if p is None:
+                    continue
+                m = p.methods["vi"]
+                passes.append(
+                    {
+                        "direction": name,
+                        "x": list(_PASS_POINTS.get((id(g.analysis), name), ([], []))[0]),
+                        "y": list(_PASS_POINTS.get((id(g.analysis), name), ([], []))[1]),
+                        "slope": m.z_over_t,
+                        "intercept": m.intercept,
+                    }
+                )
+            fits.append({"group": g.group, "passes": passes})
+        params: dict[str, Any] = {}
+        if self.estimate is not None:
+            for k, pe in self.estimate.parameters.items():
+                value: Any = pe.value
+                if isinstance(value, SpringTable):
+                    value = {"deflection_m": list(value.deflection), "force_n": list(value.force)}
+                params[k] = {
+                    "value": value,
+                    "unit": pe.unit,
+                    "source": pe.source,
+                    "precision_rel": pe.precision_rel,
+                    "section": pe.section,
+                    "rule": pe.rule,
+                }
+            if self.zs3_model_m is not None:
+                params["ZS3"] = {
+                    "value": self.zs3_model_m,
+                    "unit": "m",
+                    "source": "measured",
+                    "precision_rel": (self.zs3_model_se_m or 0.0) * 1.96 / self.zs3_model_m,
+                    "section": "3.1 / Appendix A",
+                    "rule": "model-consistent inversion of the tilt load transfer",
+                }
+        return {
+            "assessed": self.assessed,
+            "reason": self.reason,
+            "verdict": self.verdict,
+            "vehicle_class": self.vehicle_class,
+            "limit_g": self.limit.limit_g,
+            "limit_source": self.limit.source,
+            "threshold_g": _num(self.threshold_g),
+            "interval_g": [_num(self.interval_g[0]), _num(self.interval_g[1])],
+            "worst_case_g": [_num(self.worst_case_g[0]), _num(self.worst_case_g[1])],
+            "first_lift_axle": self.first_lift_axle,
+            "threshold_rigid_cg_g": _num(self.threshold_rigid_cg_g),
+            "zs3_model_m": _num(self.zs3_model_m),
+            "zs3_model_se_m": _num(self.zs3_model_se_m),
+            "cg": [
+                {
+                    "group": g.group,
+                    "apparent_z_m": g.apparent_z_m,
+                    "apparent_se_m": g.apparent_se_m,
+                    "z_over_t": g.z_over_t,
+                    "track_m": g.track_m,
+                    "model_z_m": _num(g.model_z_m),
+                    "rigid_body_ok": g.rigid_body_ok,
+                    "rigid_body_reason": g.rigid_body_reason,
+                }
+                for g in self.cg
+            ],
+            "tilt_fits": fits,
+            "tornado": [
+                {
+                    "parameter": t.parameter,
+                    "description": t.description,
+                    "precision_rel": t.precision_rel,
+                    "effect_g": t.effect_g,
+                }
+                for t in self.tornado
+            ],
+            "would_pass": None
+            if self.would_pass_zs3_m is None
+            else {"zs3_max_m": self.would_pass_zs3_m, "lower_load_by_m": self.would_pass_lower_load_by_m},
+            "parameters": params,
+            "notes": list(self.notes),
+        }
+
+
+def _num(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+# points of each pass for the console's plot, keyed by (id(CgAnalysis), pass); filled by _group_cg
+_PASS_POINTS: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
+
+
+def limit_for(vehicle_class: str, thresholds: Mapping[str, Threshold] | None = None) -> Threshold:
+    table = dict(thresholds or DEFAULT_THRESHOLDS)
+    if vehicle_class not in table:
+        raise AnalysisError(
+            f"unknown vehicle class {vehicle_class!r}: use one of {', '.join(sorted(table))} "
+            "(the class sets the threshold)"
+        )
+    return table[vehicle_class]
+
+
+def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "interval") -> str:
+    """PASS when the lower bound reaches the limit, FAIL when the upper bound is below it, else REFER."""
+    lo, hi = interval
+    if policy == "interval":
+        if lo >= limit_g:
+            return "PASS"
+        if hi < limit_g:
+            return "FAIL"
+        return "REFER"
+    if policy == "point":
+        mid = 0.5 * (lo + hi)
+        return "PASS" if mid >= limit_g else "FAIL"
+    raise AnalysisError(f"unknown verdict policy {policy!r}: use 'interval' or 'point'")
+
+
+# --- step 1: apparent CG per tilted group --------------------------------------------------------
+
+
+def _pad_tare(rec: Recording) -> tuple[float, float, bool]:
+    tare = rec.station.get("pad_tare_n") or {}
+    zeroed = bool(rec.station.get("indicator_zeroed_on_empty_deck", True))
+    try:
+        return float(tare.get("high", 0.0)), float(tare.get("low", 0.0)), zeroed
+    except (TypeError, ValueError, AttributeError):
+        raise AnalysisError('station.pad_tare_n must be {"high": N, "low": N}') from None
+
+
+def _group_cg(rec: Recording, g: GroupRecord, opts: AnalysisOptions) -> CgAnalysis:
+    assert g.tilt is not None
+    th_h, th_l, zeroed = _pad_tare(rec)
+    ts = g.tilt
+    theta = np.asarray(ts.theta_deg) * DEG
+    high = np.asarray(ts.high_n, dtype=float)
+    low = np.asarray(ts.low_n, dtype=float)
+    if zeroed:  # readings exclude the level tare: put it back so the cg module removes tare x cos(theta)
+        high = high + th_h
+        low = low + th_l
+    track = float(np.mean([a.track_m for a in g.axles]))
+    direction = [d if d in ("up", "down") else "up" for d in ts.direction]
+    res = analyse_tilt(
+        theta,
+        high,
+        low,
+        track,
+        pad_tare_high=th_h,
+        pad_tare_low=th_l,
+        t_s=np.asarray(ts.t_s),
+        direction=direction,
+        options=opts.cg_options,
+    )
+    hi_c = high - th_h * np.cos(theta)
+    for name in ("up", "down"):
+        if name in res.passes:
+            mask = np.array([d == name for d in direction])
+            x, y = vi_xy(theta[mask], hi_c[mask], res.w, res.h0)
+            step = max(1, len(x) // 150)
+            _PASS_POINTS[(id(res), name)] = (list(map(float, x[::step])), list(map(float, y[::step])))
+    return res
+
+
+# --- step 3: the model-consistent CG -------------------------------------------------------------
+
+
+def model_slopes(vehicles: Sequence[Vehicle], thetas: Array) -> Array:
+    """Load-transfer slope d[H0/W - H/(W cos theta)]/d tan(theta) of groups 2 and 3 (N,2), line with intercept
+    fitted over `thetas` (rad) in the roll model's tilt mode, all vehicles and angles in one batch."""
+    n, m = len(vehicles), len(thetas)
+    P = _repeat(rm.model_arrays(list(vehicles)), m)
+    th = np.tile(thetas, n)
+    Pt = P.scaled_loads(np.cos(th))
+    z = np.zeros((n * m, rm.N_Z))
+    z[:, rm.IDX_A] = np.tan(th)
+    z, ok = rm.newton(Pt, z, rm.TILT_UNKNOWNS)
+    if not ok.all():
+        raise AnalysisError("the roll model found no equilibrium on the tilted deck for this vehicle")
+    F = rm.tyre_forces(Pt, z)
+    H = F[:, 1:, :2].sum(axis=2).reshape(n, m, 2)
+    W = (P.W[:, 1:]).reshape(n, m, 2)
+    y = 0.5 - H / (W * np.cos(thetas)[None, :, None])
+    x = np.tan(thetas)
+    xc = x - x.mean()
+    slope = ((y - y.mean(axis=1, keepdims=True)) * xc[None, :, None]).sum(axis=1) / (xc * xc).sum()
+    return slope  # type: ignore[no-any-return]
+
+
+def _fit_thetas(cgs: Mapping[str, CgAnalysis]) -> Array:
+    lo = max(c.options.fit_min_rad for c in cgs.values())
+    hi = min(c.options.fit_max_rad for c in cgs.values())
+    return np.linspace(lo, hi, 8)
+
+
+@dataclass(frozen=True)
+class _Inversion:
+    zs3: float
+    se: float
+    slopes_meas: Array  # (2,)
+    slopes_sigma: Array  # (2,)
+    d_slope_d_zs3: Array  # (2,)
+    groups_used: tuple[int, ...]
+
+
+def invert_zs3(
+    vehicle: Vehicle,
+    measured: Mapping[str, tuple[float, float]],
+    thetas: Array,
+    systematic_rel: float = 0.005,
+) -> _Inversion:
+    """Find ZS3 so that the model's tilt-mode slopes match the measured ones (weighted least squares).
+
+    measured: group -> (slope, standard error) of [H0/W - H/(W cos)] vs tan(theta)."""
+    idx = tuple(k for k, gname in enumerate(TILTED_GROUPS) if gname in measured)
+    if not idx:
+        raise AnalysisError("no tilted group to invert")
+    s_meas = np.array([measured.get(g, (math.nan, math.nan))[0] for g in TILTED_GROUPS])
+    s_se = np.array([measured.get(g, (math.nan, math.nan))[1] for g in TILTED_GROUPS])
+    sigma = np.sqrt(s_se**2 + (systematic_rel * np.abs(s_meas)) ** 2)
+    use = np.array(idx)
+    lo_z = vehicle.HR3 + 0.05
+    w = 1.0 / sigma**2
+    z = max(vehicle.ZS3, lo_z)
+    dz = 0.01
+    s = model_slopes([vehicle.with_values(ZS3=z), vehicle.with_values(ZS3=z + dz)], thetas)
+    d = (s[1] - s[0]) / dz  # the slope is nearly linear in ZS3: a chord Newton with this derivative
+    s_now = s[0]
+    den = float((w[use] * d[use] * d[use]).sum())
+    for _ in range(12):
+        r = s_now - s_meas
+        step = -float((w[use] * d[use] * r[use]).sum()) / den
+        z_new = max(z + step, lo_z)
+        converged = abs(z_new - z) < 1e-5
+        z = z_new
+        if converged:
+            break
+        s_now = model_slopes([vehicle.with_values(ZS3=z)], thetas)[0]
+    se = 1.0 / math.sqrt(den)
+    return _Inversion(z, se, s_meas, sigma, d, idx)
+
+
+# --- step 4: uncertainty ------------------------------------------------------------------------
+
+
+def _uncertain_parameters(est: EstimatedVehicle) -> list[tuple[str, float]]:
+    out = []
+    for k, p in est.parameters.items():
+        if k in SKIP_UNCERTAIN or p.precision_rel <= 0:
+            continue
+        if isinstance(p.value, SpringTable) or (isinstance(p.value, float) and p.value != 0.0):
+            out.append((k, p.precision_rel))
+    return out
+
+
+def _apply(v: Vehicle, changes: Mapping[str, float]) -> Vehicle:
+    """The vehicle with relative changes {field: epsilon} (spring tables: force x (1 + eps))."""
+    kw: dict[str, Any] = {}
+    for k, e in changes.items():
+        x = getattr(v, k)
+        kw[k] = x.scaled(1.0 + e) if isinstance(x, SpringTable) else x * (1.0 + e)
+    return v.with_values(**kw)
+
+
+def _slope_sensitivities(v: Vehicle, params: Sequence[tuple[str, float]], thetas: Array, rel: float = 0.02) -> Array:
+    """d(slope_g)/d(eps_j) for each uncertain parameter (relative change), (n_params, 2)."""
+    vs = [v]
+    for k, _ in params:
+        vs.append(_apply(v, {k: rel}))
+    s = model_slopes(vs, thetas)
+    return (s[1:] - s[0]) / rel  # type: ignore[no-any-return]
+
+
+def _draw_vehicles(
+    v: Vehicle,
+    params: Sequence[tuple[str, float]],
+    inv: _Inversion | None,
+    sens: Array | None,
+    n: int,
+    opts: AnalysisOptions,
+    rng: np.random.Generator,
+    zs3_sigma_rel: float,
+) -> list[Vehicle]:
+    """Monte Carlo vehicles: every parameter drawn from its precision; ZS3 re-inferred for each draw from the
+    measured slopes through the linearised inversion (or drawn from its own precision when not inverted)."""
+    k = len(params)
+    sig = np.array([p for _, p in params]) * opts.sigma_per_precision
+    eps = rng.standard_normal((n, k)) * sig
+    out: list[Vehicle] = []
+    if inv is not None and sens is not None:
+        use = np.array(inv.groups_used)
+        w = 1.0 / inv.slopes_sigma[use] ** 2
+        d = inv.d_slope_d_zs3[use]
+        noise = rng.standard_normal((n, len(use))) * inv.slopes_sigma[use]
+        # measured = model(ZS3 + dZ, p + dp)  =>  d dZ + S dp = noise  (least squares over groups)
+        rhs = noise - eps @ sens[:, use]
+        dz = (rhs * w * d).sum(axis=1) / (w * d * d).sum()
+    else:
+        dz = rng.standard_normal(n) * zs3_sigma_rel * opts.sigma_per_precision * v.ZS3
+    for i in range(n):
+        try:
+            vi = _apply(v, {name: float(eps[i, j]) for j, (name, _) in enumerate(params)})
+            vi = vi.with_values(ZS3=max(v.ZS3 + float(dz[i]), vi.HR3 + 0.02))
+        except VehicleError:
+            continue
+        out.append(vi)
+    return out
+
+
+@dataclass(frozen=True)
+class Interval:
+    """The station's threshold estimate from one set of measured slopes."""
+
+    vehicle: Vehicle  # with the model-consistent ZS3
+    threshold_g: float
+    interval_g: tuple[float, float]
+    mc_thresholds: Array
+    inversion: _Inversion
+
+
+def threshold_interval(
+    vehicle: Vehicle,
+    params: Sequence[tuple[str, float]],
+    measured: Mapping[str, tuple[float, float]],
+    thetas: Array,
+    opts: AnalysisOptions,
+    rng: np.random.Generator,
+) -> Interval:
+    """Invert ZS3 from the measured slopes, then the Monte Carlo interval of the threshold (the core of `analyse`,
+    exposed so the coverage of the interval can be tested on many simulated vehicles)."""
+    inv = invert_zs3(vehicle, measured, thetas, opts.slope_systematic_rel)
+    v = vehicle.with_values(ZS3=inv.zs3)
+    sens = _slope_sensitivities(v, params, thetas)
+    draws = _draw_vehicles(v, params, inv, sens, opts.mc_samples, opts, rng, 0.0)
+    a = first_lift_many([v, *draws]).ay_g
+    mc = a[1:][np.isfinite(a[1:])]
+    alpha = (1.0 - opts.confidence) / 2.0
+    lo, hi = np.quantile(mc, [alpha, 1.0 - alpha])
+    return Interval(v, float(a[0]), (float(lo), float(hi)), mc, inv)
+
+
+# --- the whole analysis --------------------------------------------------------------------------
+
+
+def not_assessed(reason: str, vehicle_class: str, limit: Threshold, **kw: Any) -> AnalysisResult:
+    return AnalysisResult(
+        assessed=False, reason=reason, verdict="NOT_ASSESSED", vehicle_class=vehicle_class, limit=limit, **kw
+    )
+
+
+def analyse(
+    recording: Recording,
+    thresholds: Mapping[str, Threshold] | None = None,
+    options: AnalysisOptions | None = None,
+    precisions: Mapping[str, Precision] | None = None,
+) -> AnalysisResult:
+    """Run the whole analysis on one recording. Never raises for a vehicle the model does not cover: returns a
+    NOT_ASSESSED result with the reason; raises AnalysisError only for a malformed recording or class."""
+    opts = options or AnalysisOptions()
+    vclass = str(recording.inspection.get("vehicle_class", "general"))
+    limit = limit_for(vclass, thresholds)
+    names = [g.name for g in recording.groups]
+    for required in ("front", "tractor_rear", "trailer"):
+        if required not in names:
+            return not_assessed(
+                f"no {required.replace('_', ' ')} group was weighed: the roll model covers tractor-semitrailers only",
+                vclass,
+                limit,
+            )
+    cgs: dict[str, CgAnalysis] = {}
+    cg_rows: list[GroupCg] = []
+    notes: list[str] = []
+    for gname in TILTED_GROUPS:
+        g = recording.group(gname)
+        assert g is not None
+        if g.tilt is None or len(g.tilt) == 0:
+            reason = g.skipped_reason or "not tilted"
+            notes.append(f"{gname.replace('_', ' ')} group not tilted: {reason}")
+            continue
+        try:
+            cgs[gname] = _group_cg(recording, g, opts)
+        except CgError as exc:
+            notes.append(f"{gname.replace('_', ' ')} group: {exc.user_message}")
+    if "trailer" not in cgs:
+        return not_assessed(
+            "the trailer group has no usable tilt data, so its CG height is unknown: " + "; ".join(notes),
+            vclass,
+            limit,
+            notes=tuple(notes),
+        )
+    apparent = {k: c.best.z_m for k, c in cgs.items()}
+    try:
+        est = estimate_vehicle(
+            recording.groups,
+            recording.entries,
+            apparent,
+            precisions=precisions,
+            title=str(recording.inspection.get("vehicle_id", "inspected vehicle")),
+        )
+    except (EstimationError, VehicleError) as exc:
+        return not_assessed(f"the vehicle description is incomplete: {exc}", vclass, limit, notes=tuple(notes))
+    v_rigid = est.vehicle
+    thetas = _fit_thetas(cgs)
+    measured = {k: (c.best.z_over_t, c.best.stderr_z_over_t) for k, c in cgs.items()}
+    params = _uncertain_parameters(est)
+    zs3_prec = est.parameters["ZS3"].precision_rel if "ZS3" in est.parameters else 0.1
+    inv: _Inversion | None = None
+    sens: Array | None = None
+    try:
+        if opts.invert:
+            inv = invert_zs3(v_rigid, measured, thetas, opts.slope_systematic_rel)
+            vehicle = v_rigid.with_values(ZS3=inv.zs3)
+            sens = _slope_sensitivities(vehicle, params, thetas)
+        else:
+            vehicle = v_rigid
+        final_slopes = model_slopes([vehicle], thetas)[0]
+    except (AnalysisError, VehicleError) as exc:
+        return not_assessed(f"the roll model cannot represent this vehicle: {exc}", vclass, limit, notes=tuple(notes))
+    for gname in TILTED_GROUPS:
+        if gname not in cgs:
+            continue
+        c = cgs[gname]
+        k = TILTED_GROUPS.index(gname)
+        cg_rows.append(
+            GroupCg(
+                group=gname,
+                apparent_z_m=c.best.z_m,
+                apparent_se_m=c.best.stderr_m,
+                z_over_t=c.best.z_over_t,
+                z_over_t_se=c.best.stderr_z_over_t,
+                track_m=c.track_m,
+                rigid_body_ok=c.best.rigid_body_ok,
+                rigid_body_reason=c.best.rigid_body_reason,
+                model_z_m=(inv.zs3 if gname == "trailer" else vehicle.ZS2) if inv is not None else None,
+                model_slope=float(final_slopes[k]),
+                analysis=c,
+            )
+        )
+    # threshold, Monte Carlo, tornado, rigid-CG comparison, what would pass: as few batch solves as possible
+    rng = np.random.default_rng(opts.seed)
+    draws = _draw_vehicles(vehicle, params, inv, sens, opts.mc_samples, opts, rng, zs3_prec)
+    tornado_v: list[Vehicle] = []
+    tornado_meta: list[tuple[str, float]] = []
+    for name, prec in params:
+        for sgn in (-1.0, 1.0):
+            try:
+                vt = _apply(vehicle, {name: sgn * prec})
+                if inv is not None and sens is not None:
+                    j = [p for p, _ in params].index(name)
+                    use = np.array(inv.groups_used)
+                    w = 1.0 / inv.slopes_sigma[use] ** 2
+                    d = inv.d_slope_d_zs3[use]
+                    dz = float((-(sgn * prec) * sens[j, use] * w * d).sum() / (w * d * d).sum())
+                    vt = vt.with_values(ZS3=max(vehicle.ZS3 + dz, vt.HR3 + 0.02))
+            except VehicleError:
+                vt = vehicle
+            tornado_v.append(vt)
+        tornado_meta.append((name, prec))
+    zs3_tornado_prec = (1.96 * inv.se / inv.zs3) if inv is not None else zs3_prec
+    for sgn in (-1.0, 1.0):
+        tornado_v.append(vehicle.with_values(ZS3=max(vehicle.ZS3 * (1 + sgn * zs3_tornado_prec), vehicle.HR3 + 0.02)))
+    tornado_meta.append(("ZS3", zs3_tornado_prec))
+    zgrid = np.linspace(max(vehicle.HR3 + 0.05, 0.5 * vehicle.ZS3), 1.5 * vehicle.ZS3, 24)
+    grid_v = [vehicle.with_values(ZS3=float(z)) for z in zgrid]
+    batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v]
+    lift = first_lift_many(batch)
+    a = lift.ay_g
+    threshold = float(a[0])
+    if not math.isfinite(threshold):
+        return not_assessed(
+            "the roll model found no wheel lift for this vehicle (check the entries)", vclass, limit, notes=tuple(notes)
+        )
+    a_rigid = float(a[1])
+    o = 2
+    mc = a[o : o + len(draws)]
+    mc = mc[np.isfinite(mc)]
+    o += len(draws)
+    tv = a[o : o + len(tornado_v)]
+    o += len(tornado_v)
+    ga = a[o:]
+    alpha = (1.0 - opts.confidence) / 2.0
+    lo_q, hi_q = np.quantile(mc, [alpha, 1.0 - alpha]) if mc.size >= 20 else (math.nan, math.nan)
+    # center the interval on the point estimate's offsets (robust to a slightly skewed MC mean)
+    interval = (float(lo_q), float(hi_q))
+    tornado: list[TornadoItem] = []
+    for k, (name, prec) in enumerate(tornado_meta):
+        lo_a, hi_a = tv[2 * k], tv[2 * k + 1]
+        eff = 0.5 * abs(float(hi_a - lo_a)) if math.isfinite(lo_a) and math.isfinite(hi_a) else math.nan
+        desc = est.parameters[name].rule if name in est.parameters else name
+        tornado.append(TornadoItem(name, _describe(name, desc), prec, eff))
+    tornado.sort(key=lambda t: (not math.isfinite(t.effect_g), -t.effect_g if math.isfinite(t.effect_g) else 0.0))
+    worst = sum(t.effect_g for t in tornado if math.isfinite(t.effect_g))
+    verdict = verdict_for(interval, limit.limit_g, opts.policy) if mc.size >= 20 else "REFER"
+    # what would pass: highest ZS3 whose lower bound (same interval width below) reaches the limit
+    margin_below = threshold - interval[0]
+    need = limit.limit_g + margin_below
+    ok = np.isfinite(ga)
+    zs_ok, a_ok = zgrid[ok], ga[ok]
+    would_pass = None
+    lower_by = None
+    if zs_ok.size >= 2 and a_ok.min() <= need <= a_ok.max():
+        order = np.argsort(a_ok)
+        would_pass = float(np.interp(need, a_ok[order], zs_ok[order]))
+        drop = max(vehicle.ZS3 - would_pass, 0.0)
+        payload = max(vehicle.WS3 - opts.trailer_tare_sprung_kg, 0.1 * vehicle.WS3)
+        lower_by = drop * vehicle.WS3 / payload
+    if inv is not None:
+        notes.append(
+            f"model-consistent ZS3 {inv.zs3:.3f} m (+/- {1.96 * inv.se:.3f} m, 95%) against the rigid-body "
+            f"estimate {v_rigid.ZS3:.3f} m; the rigid height given to the model would give {a_rigid:.3f} g"
+        )
+    return AnalysisResult(
+        assessed=True,
+        reason=None,
+        verdict=verdict,
+        vehicle_class=vclass,
+        limit=limit,
+        threshold_g=threshold,
+        interval_g=interval,
+        worst_case_g=(threshold - worst, threshold + worst),
+        first_lift_axle=int(lift.axle[0]),
+        cg=tuple(cg_rows),
+        zs3_model_m=inv.zs3 if inv is not None else None,
+        zs3_model_se_m=inv.se if inv is not None else None,
+        threshold_rigid_cg_g=a_rigid,
+        tornado=tuple(tornado),
+        would_pass_zs3_m=would_pass,
+        would_pass_lower_load_by_m=lower_by,
+        estimate=est,
+        vehicle=vehicle,
+        mc_thresholds=mc,
+        notes=tuple(notes),
+    )
+
+
+_DESCRIPTIONS = {
+    "ZS3": "trailer sprung-mass CG height",
+    "S2": "tractor rear spring spacing",
+    "S3": "trailer spring spacing",
+    "S1": "front spring spacing",
+    "HR2": "tractor rear roll-centre height",
+    "HR3": "trailer roll-centre height",
+    "HR1": "front roll-centre height",
+    "spring2": "tractor rear spring table",
+    "spring3": "trailer spring table",
+    "spring1": "front spring table",
+    "T2": "tractor rear track",
+    "T3": "trailer track",
+    "A2": "tractor rear dual spacing",
+    "A3": "trailer dual spacing",
+    "WS3": "trailer sprung mass",
+    "ZS1": "tractor front sprung-mass CG height",
+    "ZS2": "tractor rear sprung-mass CG height",
+    "KT21": "tractor rear tyre vertical stiffness",
+    "KT31": "trailer tyre vertical stiffness",
+    "WAXL1": "front axle load",
+    "WAXL2": "tractor rear group load",
+    "WAXL3": "trailer group load",
+}
+
+
+def _describe(name: str, rule: str) -> str:
+    return _DESCRIPTIONS.get(name, rule)
+
+
+def replay_vehicle_truth(recording: Recording) -> dict[str, Any] | None:
+    """The simulated scenario's truth, if the recording carries one (training and tests)."""
+    return recording.truth
+
+
+__all__ = [
+    "AnalysisError",
+    "AnalysisOptions",
+    "AnalysisResult",
+    "DEFAULT_THRESHOLDS",
+    "GroupCg",
+    "Threshold",
+    "TornadoItem",
+    "analyse",
+    "invert_zs3",
+    "limit_for",
+    "model_slopes",
+    "not_assessed",
+    "verdict_for",
+    "threshold_interval",
+    "Interval",
+]
