@@ -27,7 +27,7 @@ from .estimate import EstimatedVehicle, EstimationError, estimate_vehicle
 from .precision import Precision
 from .recording import GroupRecord, Recording
 from .rollover import first_lift_many
-from .tilt import _repeat
+from .tilt import _repeat, tilt_loads_arrays
 from .units import DEG
 from .vehicle import SpringTable, Vehicle, VehicleError
 
@@ -292,14 +292,10 @@ def model_slopes(vehicles: Sequence[Vehicle], thetas: Array) -> Array:
     n, m = len(vehicles), len(thetas)
     P = _repeat(rm.model_arrays(list(vehicles)), m)
     th = np.tile(thetas, n)
-    Pt = P.scaled_loads(np.cos(th))
-    z = np.zeros((n * m, rm.N_Z))
-    z[:, rm.IDX_A] = np.tan(th)
-    z, ok = rm.newton(Pt, z, rm.TILT_UNKNOWNS)
+    high, _, ok = tilt_loads_arrays(P, th)
     if not ok.all():
         raise AnalysisError("the roll model found no equilibrium on the tilted deck for this vehicle")
-    F = rm.tyre_forces(Pt, z)
-    H = F[:, 1:, :2].sum(axis=2).reshape(n, m, 2)
+    H = high[:, 1:].reshape(n, m, 2)
     W = (P.W[:, 1:]).reshape(n, m, 2)
     y = 0.5 - H / (W * np.cos(thetas)[None, :, None])
     x = np.tan(thetas)

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import rollmodel as rm
 from .recording import AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
-from .tilt import _repeat
+from .tilt import tilt_loads_arrays
 from .units import DEG
 from .vehicle import Vehicle
 
@@ -61,14 +61,10 @@ def _ramp(profile: TiltProfile) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 def group_loads(vehicle: Vehicle, theta_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Deck-normal high and low loads (N) of each group at many angles: (N,3) each, one batch solve."""
-    P = _repeat(rm.model_arrays([vehicle]), len(theta_rad)).scaled_loads(np.cos(theta_rad))
-    z = np.zeros((len(theta_rad), rm.N_Z))
-    z[:, rm.IDX_A] = np.tan(theta_rad)
-    z, ok = rm.newton(P, z, rm.TILT_UNKNOWNS)
+    high, low, ok = tilt_loads_arrays(rm.model_arrays([vehicle]), theta_rad)
     if not ok.all():
         raise ValueError("the vehicle tips over within the tilt profile")
-    F = rm.tyre_forces(P, z)
-    return F[:, :, :2].sum(axis=2), F[:, :, 2:].sum(axis=2)
+    return high, low
 
 
 def axle_geometry(vehicle: Vehicle, group: int) -> tuple[AxleGeometry, ...]:
