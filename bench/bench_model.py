@@ -87,10 +87,12 @@ def _rigid_zs3(v: Vehicle, z_app: float) -> float:
 
 def accuracy() -> None:
     print(
-        "CG accuracy: simulated tilts, load noise 0.05% FS, tilt offset 0.2 deg, lag 0.3 deg; vehicle known except ZS3"
+        "CG accuracy: simulated tilts, load noise 0.05% FS, tilt offset 0.2 deg, lag 0.3 deg; "
+        "vehicle known except ZS3"
     )
     print(
-        "| vehicle | roll gradient deg/g | true ZS3 m | rigid CG err | model-consistent CG err | threshold err (rigid CG) | threshold err (model-consistent) |"
+        "| vehicle | roll gradient deg/g | true ZS3 m | rigid CG err | model-consistent CG err "
+        "| threshold err (rigid CG) | threshold err (model-consistent) |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|")
     worst_cg = worst_thr = 0.0
@@ -122,11 +124,13 @@ def accuracy() -> None:
             worst_cg = max(worst_cg, abs(e_model))
             worst_thr = max(worst_thr, abs(t_model))
             print(
-                f"| {name} x{k:g} stiffness | {grad:.2f} | {truth.ZS3:.3f} | {100 * e_rigid:+.1f}% | {100 * e_model:+.2f}% | "
+                f"| {name} x{k:g} stiffness | {grad:.2f} | {truth.ZS3:.3f} | {100 * e_rigid:+.1f}% "
+                f"| {100 * e_model:+.2f}% | "
                 f"{100 * t_rigid:+.1f}% | {100 * t_model:+.2f}% |"
             )
     print(
-        f"worst model-consistent CG error {100 * worst_cg:.2f}% (target 2%), threshold {100 * worst_thr:.2f}% (target 3%)"
+        f"worst model-consistent CG error {100 * worst_cg:.2f}% (target 2%), "
+        f"threshold {100 * worst_thr:.2f}% (target 3%)"
     )
     print()
 
@@ -139,7 +143,8 @@ def scatter() -> None:
     rigid, model, thr_rigid, thr_model = [], [], [], []
     print("Scatter study (Table A2): Test #2 trailer and load behind four tractors")
     print(
-        "| tractor rear suspension | rigid ZS3 m | model-consistent ZS3 m | threshold, rigid CG g | threshold, model-consistent g |"
+        "| tractor rear suspension | rigid ZS3 m | model-consistent ZS3 m "
+        "| threshold, rigid CG g | threshold, model-consistent g |"
     )
     print("|---|---:|---:|---:|---:|")
     for sid in ids:
