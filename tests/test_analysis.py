@@ -12,11 +12,15 @@ from model.analysis import (
     AnalysisError,
     AnalysisOptions,
     _group_cg,
+    _uncertain_parameters,
     analyse,
     invert_zs3,
     limit_for,
+    model_slopes,
+    threshold_interval,
     verdict_for,
 )
+from model.estimate import estimate_vehicle
 from model.recording import OperatorEntries, Recording, loads_recording
 from model.rollover import first_lift_many
 from model.synthetic import SensorErrors, simulate_recording
@@ -31,6 +35,7 @@ ENTRIES = OperatorEntries(
     axle_rating_kg={"tractor_rear": 9072, "trailer": 9072},
 )
 THETAS = np.linspace(0.5, 6.0, 8) * DEG
+TILTED = ("tractor_rear", "trailer")
 
 
 @pytest.fixture(scope="module", params=["test1", "test2"])
@@ -81,6 +86,44 @@ def test_rigid_height_counts_the_compliance_twice_the_model_consistent_does_not(
     assert lo < r.threshold_g < hi
     assert r.worst_case_g[0] < lo and hi < r.worst_case_g[1]  # the report's worst-case sum is wider
     assert r.tornado[0].effect_g >= r.tornado[-1].effect_g
+
+
+@pytest.mark.timeout(900)
+def test_interval_covers_the_truth_in_about_95_percent_of_trials() -> None:
+    """400 true vehicles drawn from the stated precisions around what the station estimates, each measured
+    (its tilt slopes, with the fit's standard error), each analysed by the station's own interval code."""
+    base = load_vehicle_toml(VEHICLES / "test2.toml")
+    rec = simulate_recording(base, ENTRIES, seed=1)
+    est = estimate_vehicle(rec.groups, ENTRIES, {"trailer": 2.5, "tractor_rear": 1.9})
+    station_vehicle = est.vehicle.with_values(ZS3=base.ZS3)
+    params = _uncertain_parameters(est)
+    opts = AnalysisOptions(mc_samples=120)
+    rng = np.random.default_rng(2026)
+    sig = np.array([p for _, p in params]) * opts.sigma_per_precision
+    truths: list[Vehicle] = []
+    while len(truths) < 400:
+        eps = rng.standard_normal(len(params)) * sig
+        changes = {name: float(e) for (name, _), e in zip(params, eps, strict=True)}
+        kw = {}
+        for k, e in changes.items():
+            x = getattr(station_vehicle, k)
+            kw[k] = x.scaled(1 + e) if hasattr(x, "scaled") else x * (1 + e)
+        kw["ZS3"] = base.ZS3 * (1 + 0.05 * rng.standard_normal())
+        try:
+            truths.append(station_vehicle.with_values(**kw))
+        except ValueError:
+            continue
+    true_a = first_lift_many(truths).ay_g
+    true_slopes = model_slopes(truths, THETAS)
+    se = 0.002
+    covered = 0
+    for k in range(len(truths)):
+        meas = {
+            g: (float(true_slopes[k, j] + rng.normal(0, se)), se) for j, g in enumerate(("tractor_rear", "trailer"))
+        }
+        res = threshold_interval(station_vehicle, params, meas, THETAS, opts, rng)
+        covered += res.interval_g[0] <= true_a[k] <= res.interval_g[1]
+    assert 0.92 * 400 <= covered <= 0.98 * 400
 
 
 def test_verdict_policy() -> None:
