@@ -87,8 +87,7 @@ def _rigid_zs3(v: Vehicle, z_app: float) -> float:
 
 def accuracy() -> None:
     print(
-        "CG accuracy: simulated tilts, load noise 0.05% FS, tilt offset 0.2 deg, lag 0.3 deg; "
-        "vehicle known except ZS3"
+        "CG accuracy: simulated tilts, load noise 0.05% FS, tilt offset 0.2 deg, lag 0.3 deg; vehicle known except ZS3"
     )
     print(
         "| vehicle | roll gradient deg/g | true ZS3 m | rigid CG err | model-consistent CG err "

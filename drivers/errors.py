@@ -25,7 +25,7 @@ class DeviceError(Exception):
         self.user_message = text
 
 
-class DeviceTimeout(DeviceError):
+class DeviceTimeout(DeviceError):  # noqa: N818 (a timeout is the condition, named as operators say it)
     pass
 
 
@@ -33,7 +33,7 @@ class HeartbeatLost(DeviceTimeout):
     pass
 
 
-class DeviceFault(DeviceError):
+class DeviceFault(DeviceError):  # noqa: N818
     pass
 
 

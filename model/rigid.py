@@ -46,3 +46,15 @@ def rigid_threshold(v: Vehicle) -> tuple[float, int]:
     a = rigid_axle_thresholds(v)
     k = min(range(3), key=lambda i: a[i])
     return a[k], k + 1
+
+
+def coupled_rigid_threshold(v: Vehicle) -> float:
+    """Lateral acceleration (g) at which the rigid vehicle, with every joint locked, would tip as one body:
+    sum of the axles' restoring moments over the total overturning moment. An upper bound of the threshold."""
+    m = overturning_heights(v)
+    arms = (
+        effective_half_track(v.T1, v.A1),
+        effective_half_track(v.T2, v.A2),
+        effective_half_track(v.T3, v.A3),
+    )
+    return sum(w * d for w, d in zip((v.WAXL1, v.WAXL2, v.WAXL3), arms, strict=True)) / sum(m)

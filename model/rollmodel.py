@@ -607,7 +607,7 @@ def newton(
     z: Array,
     unknowns: Index,
     tol: float = 1e-11,
-    max_iter: int = 40,
+    max_iter: int = 16,  # quadratic convergence takes < 8; the rest only cycle on a kink and are retried smaller
 ) -> tuple[Array, Index]:
     """Solve grad Pi = 0 for the columns `unknowns` of z (the others are prescribed), from the guess z.
 
@@ -629,7 +629,9 @@ def newton(
         try:
             dx = np.linalg.solve(Ja, -G[act][:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:
-            dx = np.stack([np.linalg.lstsq(m, -g, rcond=None)[0] for m, g in zip(Ja, G[act], strict=True)])
+            # one singular Jacobian (a lifted tyre, a separated fifth wheel) must not cost the whole batch a
+            # per-vehicle loop: the stacked pseudo-inverse is the least-squares step for all at once
+            dx = (np.linalg.pinv(Ja, rcond=1e-13) @ -G[act][:, :, None])[:, :, 0]
         Pa = subset(P, act)
         z_act = z[act]
         new_z = z_act.copy()

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from . import rollmodel as rm
+from .rigid import coupled_rigid_threshold
 from .units import DEG
 from .vehicle import Vehicle
 
@@ -447,4 +448,19 @@ def first_lift_many(
         ay[bi] = best[:, rm.IDX_A]
         roll[bi] = best[:, rm.IDX_P3]
         axle[bi] = np.argmin(rm.lift_margins(Pb, best), axis=1) + 1
-    return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=bracketed & ~failed)
+    converged = bracketed & ~failed
+    ay[~converged] = math.nan
+    if isinstance(vehicles, rm.ModelArrays):
+        return BatchLift(ay_g=ay, axle=np.where(converged, axle, 0), trailer_roll_rad=roll, converged=converged)
+    # an unconverged lift, or one above the fully coupled rigid vehicle's (compliance only lowers it), is not a
+    # solution: these few vehicles are solved again one at a time, and stay NaN if that fails too
+    bound = np.array([coupled_rigid_threshold(v) for v in vehicles])
+    for i in np.flatnonzero(bracketed & ~(ay <= 1.02 * bound)):
+        ay[i], roll[i], axle[i], converged[i] = math.nan, math.nan, 0, False
+        try:
+            lift = solve_exact(vehicles[int(i)]).first_wheel_lift
+        except SolverError:
+            continue
+        if lift is not None and lift.ay_g <= 1.02 * bound[i]:
+            ay[i], roll[i], axle[i], converged[i] = lift.ay_g, lift.trailer_roll_rad, lift.axle, True
+    return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=converged)

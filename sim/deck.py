@@ -1,0 +1,371 @@
+"""SimDeck: the whole simulated deck in process.
+
+A python-can ``virtual`` bus (a unique channel per instance) with the drive and inclinometer LocalNodes (and the
+switch strip's, when sim/strip_device.py provides one), the serial load-cell indicator behind a pseudo-terminal or
+a loopback TCP socket, and one World stepped by a physics thread in data time. Wall time = data time / time_scale.
+
+The station side opens its own bus on ``can_channel`` (``open_can_bus()``) and its serial port at ``serial_url``;
+it reads time from ``clock`` (data time) so that stamps and timeouts are the same at any time scale.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import canopen
+
+from drivers.kinematics import DeckGeometry, DeckKinematics
+from sim.can_devices import SimCanDevice, SimInclinometer, SimJackDrive
+from sim.faults import Fault, FaultKind, FaultState
+from sim.jack import Jack, JackLimits
+from sim.world import InclinometerMount, PadLoadModel, PadTare, Truth, World
+
+logger = logging.getLogger(__name__)
+
+PAD_ORDER = ("high_front", "high_rear", "low_front", "low_rear")
+
+
+@dataclass(frozen=True)
+class SimDeckConfig:
+    """Everything the simulated deck needs, in SI units (the station's factory fills it from its config)."""
+
+    geometry: DeckGeometry = field(default_factory=DeckGeometry)
+    max_angle_deg: float = 7.5
+    drive_node_id: int = 5
+    inclinometer_node_id: int = 16
+    strip_node_id: int = 32
+    time_scale: float = 20.0
+    step_s: float = 0.001
+    jack_max_velocity_m_s: float = 0.02
+    jack_max_accel_m_s2: float = 0.02
+    inclinometer_offset_deg: float = 0.05
+    inclinometer_tau_s: float = 0.05
+    inclinometer_noise_deg: float = 0.003
+    pad_tare_high_n: float = 8000.0
+    pad_tare_low_n: float = 8000.0
+    full_scale_n: float = 100_000.0
+    loadcell_rate_hz: int = 100
+    channel_map: tuple[int, int, int, int] = (0, 1, 2, 3)  # indicator channel of high_front .. low_rear
+    serial: str = "pty"  # "pty" | "tcp" (socket://127.0.0.1:PORT) | "none"
+    serial_port: int = 0  # TCP port for serial = "tcp" (0 = any free port)
+    faults: tuple[Fault, ...] = ()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.time_scale > 0:
+            raise ValueError(f"sim time_scale must be > 0, got {self.time_scale}")
+        if not 0 < self.step_s <= 0.01:
+            raise ValueError(f"sim step_s must be in (0, 0.01] s, got {self.step_s}")
+        if self.serial not in ("pty", "tcp", "none"):
+            raise ValueError(f"sim serial must be 'pty', 'tcp' or 'none', got {self.serial!r}")
+
+
+class SimClock:
+    """The deck's data time: ``now_s`` is the world's time, ``sleep_s`` waits that much data time."""
+
+    def __init__(self, deck: SimDeck) -> None:
+        self._deck = deck
+
+    def now_s(self) -> float:
+        return self._deck.world.t_s
+
+    def sleep_s(self, dt_s: float) -> None:
+        time.sleep(max(0.0002, dt_s / self._deck.config.time_scale))
+
+
+class SimDeck:
+    """The simulated deck: build, ``start()``, use ``can_channel`` / ``serial_url`` / ``clock``, ``stop()``."""
+
+    def __init__(
+        self,
+        config: SimDeckConfig | None = None,
+        *,
+        vehicle: Any = None,
+        pad_load_model: PadLoadModel | None = None,
+        strip_placement: Any = None,
+    ) -> None:
+        """``vehicle``: a sim.vehicle_motion.VehicleMotion (or None: empty deck); ``strip_placement``: where the
+        strip lies (sim.vehicle_motion.StripPlacement); ``pad_load_model(world)`` -> cell loads in N."""
+        self.config = cfg = config or SimDeckConfig()
+        self.strip_placement = strip_placement
+        self.kinematics = DeckKinematics(cfg.geometry)
+        s0 = cfg.geometry.stroke_at_level_m
+        upper = self.kinematics.stroke_from_angle(math.radians(cfg.max_angle_deg + 0.2))
+        limits = JackLimits(
+            max_velocity_m_s=cfg.jack_max_velocity_m_s,
+            max_accel_m_s2=cfg.jack_max_accel_m_s2,
+            lower_switch_m=s0 + 0.0005,
+            upper_switch_m=upper,
+            lower_stop_m=s0,
+            upper_stop_m=self.kinematics.stroke_from_angle(math.radians(cfg.max_angle_deg + 0.5)),
+        )
+        self.faults = FaultState(cfg.faults)
+        self.jack = Jack(self.kinematics, limits)
+        self.world = World(
+            self.kinematics,
+            self.jack,
+            self.faults,
+            mount=InclinometerMount(math.radians(cfg.inclinometer_offset_deg), cfg.inclinometer_tau_s),
+            tare=PadTare(cfg.pad_tare_high_n, cfg.pad_tare_low_n),
+            vehicle=vehicle,
+            pad_load_model=pad_load_model,
+        )
+        self.clock = SimClock(self)
+        self.can_channel = f"simdeck-{uuid.uuid4().hex[:10]}"
+        self.serial_url: str | None = None
+        self._bus: can.BusABC | None = None
+        self.network: canopen.Network | None = None
+        self.drive: SimJackDrive | None = None
+        self.inclinometer: SimInclinometer | None = None
+        self.strip: Any = None
+        self.indicator: Any = None
+        self._devices: list[SimCanDevice] = []
+        self._extra_tickers: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._loadcell_faults: frozenset[tuple[str, str]] = frozenset()
+        self.steps = 0
+        self.physics_error: BaseException | None = None
+
+    # ---- life cycle -----------------------------------------------------------------------------------------
+    def start(self, run: bool = True) -> SimDeck:
+        """Build the bus, the devices and the indicator; boot the devices; start the physics thread (if run)."""
+        cfg = self.config
+        self._bus = can.Bus(interface="virtual", channel=self.can_channel, receive_own_messages=False)
+        self.network = canopen.Network(self._bus)
+        self.network.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
+        self.network.connect()
+        self.drive = SimJackDrive(self.network, cfg.drive_node_id, self.jack, self.faults)
+        self.inclinometer = SimInclinometer(
+            self.network, cfg.inclinometer_node_id, self.faults, noise_deg=cfg.inclinometer_noise_deg, seed=cfg.seed
+        )
+        self._devices = [self.drive, self.inclinometer]
+        self.strip = self._make_strip()
+        self.indicator = self._make_indicator()
+        for dev in self._devices:
+            dev.boot(self.world.t_s)
+        if run:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="simdeck-physics", daemon=True)
+            self._thread.start()
+        return self
+
+    def _make_strip(self) -> Any:
+        try:
+            from sim.strip_device import StripDevice
+        except ImportError:
+            logger.info("sim.strip_device not available: the deck runs without a switch strip")
+            return None
+        assert self.network is not None
+        strip = StripDevice(self.network, self._closed_switches, self.config.strip_node_id)
+        self._extra_tickers.append(strip)
+        return strip
+
+    def _closed_switches(self) -> Iterable[int]:
+        vehicle = self.world.vehicle
+        if vehicle is None or self.strip_placement is None:
+            return ()
+        return vehicle.closed_switches(self.strip_placement)
+
+    def _make_indicator(self) -> Any:
+        cfg = self.config
+        if cfg.serial == "none":
+            return None
+        from sim import indicator as ind
+
+        transport: Any
+        if cfg.serial == "pty":
+            fd, path = ind.open_pty_pair()
+            transport = ind.FdTransport(fd)
+            self.serial_url = path
+        else:
+            transport = ind.TcpServerTransport("127.0.0.1", cfg.serial_port)
+            self.serial_url = transport.url
+        return ind.SimIndicator(
+            self._channel_loads,
+            transport,
+            rate_hz=cfg.loadcell_rate_hz,
+            full_scale_n=cfg.full_scale_n,
+            seed=cfg.seed,
+            t0_s=self.world.t_s,
+        )
+
+    def _channel_loads(self, t_s: float) -> tuple[float, float, float, float]:
+        loads = self.world.pad_loads_n()
+        out = [0.0, 0.0, 0.0, 0.0]
+        for value, ch in zip(loads, self.config.channel_map, strict=True):
+            out[ch] = value
+        return (out[0], out[1], out[2], out[3])
+
+    def stop(self) -> None:
+        """Stop the physics thread, close the devices, the indicator and the bus."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        for dev in self._devices:
+            dev.close()
+        self._devices = []
+        if self.indicator is not None:
+            self.indicator.close()
+            self.indicator = None
+        for t in self._extra_tickers:
+            close = getattr(t, "close", None)
+            if close is not None:
+                close()
+        self._extra_tickers = []
+        if self.network is not None:
+            self.network.disconnect()
+            self.network = None
+            self._bus = None
+
+    def __enter__(self) -> SimDeck:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def open_can_bus(self) -> can.BusABC:
+        """A new bus on the deck's virtual channel, for the station side (the caller shuts it down)."""
+        return can.Bus(interface="virtual", channel=self.can_channel, receive_own_messages=False)
+
+    # ---- stepping -------------------------------------------------------------------------------------------
+    def advance(self, dt_s: float) -> None:
+        """Step the world and the devices by dt_s of data time from the calling thread (for start(run=False))."""
+        n = max(1, round(dt_s / self.config.step_s))
+        for _ in range(n):
+            self._step()
+        if self.indicator is not None:
+            self.indicator.emit(self.world.t_s)
+
+    def _step(self) -> None:
+        with self._lock:
+            self.world.step(self.config.step_s)
+            t = self.world.t_s
+            assert self.inclinometer is not None
+            self.inclinometer.input_rad = self.world.inclinometer_element_rad
+            for dev in self._devices:
+                dev.tick(t)
+            if self.strip is not None:
+                silent = self.faults.is_silent("strip")
+                if silent and not self.strip.silent:
+                    self.strip.go_silent()
+                elif not silent and self.strip.silent:
+                    self.strip.recover()
+            for ticker in self._extra_tickers:
+                ticker.tick(t)
+            self.steps += 1
+
+    def _apply_loadcell_faults(self) -> None:
+        ind = self.indicator
+        if ind is None:
+            return
+        active: set[tuple[str, str]] = set()
+        for kind in (
+            FaultKind.LOADCELL_DEAD,
+            FaultKind.LOADCELL_SATURATED,
+            FaultKind.LOADCELL_NOISY,
+            FaultKind.SERIAL_CRC_ERRORS,
+            FaultKind.SERIAL_DROPOUT,
+            FaultKind.DEVICE_SILENT,
+        ):
+            for f in self.faults.all():
+                if f.kind is kind and f.active_at(self.world.t_s):
+                    if kind is FaultKind.DEVICE_SILENT and f.target != "loadcells":
+                        continue
+                    active.add((kind.value, f.target))
+        frozen = frozenset(active)
+        if frozen == self._loadcell_faults:
+            return
+        self._loadcell_faults = frozen
+        ind.clear_faults()
+        ind.set_silent(False)
+        for kind_name, target in frozen:
+            kind = FaultKind(kind_name)
+            fault = self.faults.active(kind, target)
+            if fault is None:
+                continue
+            if kind is FaultKind.DEVICE_SILENT or kind is FaultKind.SERIAL_DROPOUT:
+                ind.set_silent(True)
+            elif kind is FaultKind.SERIAL_CRC_ERRORS:
+                ind.set_crc_error_rate(fault.param("rate", 0.2))
+            else:
+                ch = self._channel_of(target)
+                if kind is FaultKind.LOADCELL_DEAD:
+                    ind.set_dead(ch, "fault")
+                elif kind is FaultKind.LOADCELL_SATURATED:
+                    ind.set_saturated(ch, True)
+                else:
+                    ind.set_noise(ch, fault.param("sigma_n", 2000.0))
+
+    def _channel_of(self, target: str) -> int:
+        if target in PAD_ORDER:
+            return self.config.channel_map[PAD_ORDER.index(target)]
+        return int(target)
+
+    def _run(self) -> None:
+        cfg = self.config
+        wall0 = time.monotonic()
+        t0 = self.world.t_s
+        # at most 10 ms of data time per pass, then yield: the station's receive threads must keep up, or frames
+        # queued on the bus would look late in data time (false heartbeat losses at high time scales)
+        max_steps = max(1, round(0.01 / cfg.step_s))
+        try:
+            while not self._stop.is_set():
+                pass_start = time.monotonic()
+                target = t0 + (pass_start - wall0) * cfg.time_scale
+                n = 0
+                while self.world.t_s + cfg.step_s / 2 <= target and n < max_steps:
+                    self._step()
+                    n += 1
+                if n:
+                    self._apply_loadcell_faults()
+                    if self.indicator is not None:
+                        self.indicator.emit(self.world.t_s)
+                elif self.indicator is not None:
+                    self.indicator.service()
+                if n >= max_steps:  # behind: let data time fall behind the wall clock rather than burst
+                    wall0 = time.monotonic()
+                    t0 = self.world.t_s
+                # leave the station's threads at least ~25 % of the time, even when the physics cannot keep up
+                time.sleep(max(0.0005, 0.3 * (time.monotonic() - pass_start)))
+        except BaseException as exc:  # noqa: BLE001 - recorded for the owner: a dead physics thread must be seen
+            logger.exception("simulated deck physics thread died")
+            self.physics_error = exc
+
+    # ---- instructor / tests ---------------------------------------------------------------------------------
+    def inject(self, fault: Fault) -> Fault:
+        """Inject a fault now (or at its start time)."""
+        return self.faults.inject(fault)
+
+    def inject_many(self, faults: Iterable[Fault]) -> None:
+        for f in faults:
+            self.faults.inject(f)
+
+    def clear_faults(self, kind: FaultKind | None = None, target: str | None = None) -> None:
+        self.faults.clear(kind, target)
+
+    def truth(self) -> Truth:
+        """The world's true values now."""
+        with self._lock:
+            return self.world.truth()
+
+    def wait_data_time(self, dt_s: float, timeout_wall_s: float = 30.0) -> None:
+        """Block until dt_s of data time has passed (the physics thread must run)."""
+        end_t = self.world.t_s + dt_s
+        deadline = time.monotonic() + timeout_wall_s
+        while self.world.t_s < end_t:
+            if self.physics_error is not None:
+                raise RuntimeError("simulated deck physics thread died") from self.physics_error
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"data time did not advance by {dt_s} s within {timeout_wall_s} s of wall time")
+            time.sleep(0.001)

@@ -1,0 +1,261 @@
+"""The simulated switch strip: a canopen LocalNode with the strip's object dictionary, stepped in data time.
+
+The world calls ``tick(t_s)`` every step. Each tick is one scan: the closed switches come from the callable
+given at construction (for example ``lambda: motion.closed_switches(strip)``), the input bytes 0x6000 are
+updated (polarity 0x6002 applied), and when OPERATIONAL the input TPDOs whose bytes changed (change of state,
+if 0x6005 and the 0x6006 mask allow, after the inhibit time) or whose event timer ran out are sent, followed by
+the header TPDO (scan counter and scan time in us). The heartbeat (0x1017) is sent by the tick too, so that
+everything the device does follows data time at any time scale. No threads.
+
+Fault hooks: ``go_silent()`` (no heartbeat, no PDO, no SDO answers) and ``recover()`` (boots again);
+``stick_switch(k, closed)`` forces an input, ``release_switch(k)`` / ``release_all()`` free it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import canopen
+from canopen import LocalNode
+from canopen.nmt import NmtSlave
+
+from drivers.switch_strip import (
+    DEFAULT_EDS,
+    DEFAULT_NODE_ID,
+    HEADER_INDEX,
+    INPUTS_INDEX,
+    SCAN_PERIOD_INDEX,
+    closed_to_image,
+    od_default,
+    pdo_layouts,
+)
+
+logger = logging.getLogger(__name__)
+
+_STATE_OPERATIONAL = 5
+_STATE_INITIALISING = 0
+_STATE_PRE_OPERATIONAL = 127
+
+
+class _DataTimeNmt(NmtSlave):
+    """NMT slave whose heartbeat is sent by StripDevice.tick (data time) instead of a periodic thread."""
+
+    def start_heartbeat(self, heartbeat_time_ms: int) -> None:
+        self._heartbeat_time_ms = heartbeat_time_ms
+
+    def stop_heartbeat(self) -> None:
+        self._heartbeat_time_ms = 0
+
+    def update_heartbeat(self) -> None:
+        pass
+
+    @property
+    def code(self) -> int:
+        return self._state
+
+    def enter(self, state: int) -> None:
+        self._state = state
+
+    @property
+    def heartbeat_ms(self) -> int:
+        return self._heartbeat_time_ms
+
+
+class _StripNode(LocalNode):
+    def __init__(self, node_id: int, od: canopen.ObjectDictionary) -> None:
+        super().__init__(node_id, od)
+        self.nmt: _DataTimeNmt = _DataTimeNmt(node_id, self)
+        # LocalNode registered the threaded NMT slave's 0x1017 handler; use ours instead
+        self._write_callbacks = [self.nmt.on_write]
+        self.nmt.start_heartbeat(od_default(od, 0x1017))
+
+
+class StripDevice:
+    """A CiA 401 switch strip on ``network`` (a canopen Network on the simulated deck's side of the bus)."""
+
+    def __init__(
+        self,
+        network: canopen.Network,
+        closed_switches: Callable[[], Iterable[int]],
+        node_id: int = DEFAULT_NODE_ID,
+        *,
+        eds_path: str = DEFAULT_EDS,
+        n_switches: int = 256,
+    ) -> None:
+        self.network = network
+        self.node_id = node_id
+        self.closed_switches = closed_switches
+        self.n_switches = n_switches
+        od = canopen.import_od(eds_path, node_id)
+        self.node = _StripNode(node_id, od)
+        network.add_node(self.node)
+        self.layouts = pdo_layouts(od)
+        self._n_bytes = od_default(od, INPUTS_INDEX, 0)
+        self._input_pdos = [p for p in self.layouts if p.input_bytes]
+        self._header = next(p for p in self.layouts if p.is_header)
+        self._sent: dict[int, bytes] = {}  # last bytes sent per input TPDO
+        self._last_tx_s: dict[int, float] = {}
+        self._next_hb_s: float | None = None
+        self._last_hb_s: float | None = None
+        self._hb_period_s = 0.0
+        self._booted = False
+        self.silent = False
+        self._forced: dict[int, bool] = {}
+        self.scans = 0
+        self.frames_sent = 0
+        self.heartbeats_sent = 0
+        self.headers_sent = 0
+        self._image = bytearray(self._n_bytes)
+        self._cache: dict[tuple[int, int], int] = {}
+        self.node.add_write_callback(self._on_write)
+
+    # ---- fault hooks ---------------------------------------------------------------------------------------
+    def go_silent(self) -> None:
+        """The device falls silent: heartbeat, PDOs and SDO answers stop."""
+        if not self.silent:
+            self.silent = True
+            self.node.remove_network()
+            logger.info("sim strip: silent")
+
+    def recover(self) -> None:
+        """Power comes back: the device boots again (boot-up, PRE-OPERATIONAL)."""
+        if self.silent:
+            self.silent = False
+            self.node.associate_network(self.network)
+            self._booted = False
+            self._sent.clear()
+            self._last_tx_s.clear()
+            logger.info("sim strip: back")
+
+    def stick_switch(self, k: int, closed: bool = True) -> None:
+        """Force switch ``k`` closed (or open) whatever the tyres do."""
+        if not 0 <= k < self.n_switches:
+            raise ValueError(f"switch {k} is outside 0..{self.n_switches - 1}")
+        self._forced[k] = closed
+
+    def release_switch(self, k: int) -> None:
+        self._forced.pop(k, None)
+
+    def release_all(self) -> None:
+        self._forced.clear()
+
+    # ---- object dictionary access --------------------------------------------------------------------------
+    def _u(self, index: int, sub: int = 0) -> int:
+        """An integer object, cached: the cache is dropped on every SDO write (a scan reads ~100 objects)."""
+        key = (index, sub)
+        v = self._cache.get(key)
+        if v is None:
+            v = self._cache[key] = int.from_bytes(self.node.get_data(index, sub), "little")
+        return v
+
+    def _on_write(self, **kwargs: Any) -> None:
+        self._cache.clear()
+
+    @property
+    def nmt_state(self) -> int:
+        return self.node.nmt.code
+
+    # ---- stepping ------------------------------------------------------------------------------------------
+    def boot(self, t_s: float) -> None:
+        """Power-on (or NMT reset): boot-up message, PRE-OPERATIONAL, heartbeat from now."""
+        self.network.send_message(0x700 + self.node_id, bytes([0]))
+        self.node.nmt.enter(_STATE_PRE_OPERATIONAL)
+        self._booted = True
+        self._next_hb_s = t_s
+
+    def tick(self, t_s: float) -> None:
+        """One scan at data time ``t_s`` (s): inputs, change-of-state and timer TPDOs, heartbeat."""
+        if self.silent:
+            return
+        if not self._booted or self.nmt_state == _STATE_INITIALISING:
+            self.boot(t_s)
+        self._scan(t_s)
+        if self.nmt_state == _STATE_OPERATIONAL:
+            self._transmit(t_s)
+        self._heartbeat(t_s)
+
+    def _scan(self, t_s: float) -> None:
+        closed = {k for k in self.closed_switches() if 0 <= k < self.n_switches}
+        for k, state in self._forced.items():
+            if state:
+                closed.add(k)
+            else:
+                closed.discard(k)
+        image = closed_to_image(closed, self._n_bytes)
+        for b in range(self._n_bytes):
+            image[b] ^= self._u(0x6002, b + 1)  # polarity
+            if image[b] != self._image[b]:
+                # straight into the data store: inputs are read-only to SDO clients, and not a configuration write
+                self.node.data_store.setdefault(INPUTS_INDEX, {})[b + 1] = bytes([image[b]])
+        self._image = image
+        self.scans += 1
+
+    def _frame(self, p: Any, t_s: float) -> bytes:
+        out = bytearray(p.length)
+        scan_ms = max(1, self._u(SCAN_PERIOD_INDEX))
+        for f in p.fields:
+            if f.kind == "input":
+                v = self._image[f.byte_index]
+            elif f.kind == "counter":
+                v = int(t_s * 1000 // scan_ms)
+            elif f.kind == "time":
+                v = int(round(t_s * 1e6))
+            else:
+                v = 0
+            out[f.offset : f.offset + f.size] = (v % (1 << (8 * f.size))).to_bytes(f.size, "little")
+        return bytes(out)
+
+    def _transmit(self, t_s: float) -> None:
+        cos_enabled = bool(self._u(0x6005))
+        sent_any = False
+        for p in self._input_pdos:
+            comm = 0x1800 + p.number - 1
+            data = self._frame(p, t_s)
+            last = self._sent.get(p.number)
+            last_t = self._last_tx_s.get(p.number)
+            timer_ms = self._u(comm, 5)
+            inhibit_s = self._u(comm, 3) * 1e-4
+            changed = last is None
+            if last is not None and cos_enabled:
+                changed = any(
+                    (data[f.offset] ^ last[f.offset]) & self._u(0x6006, f.byte_index + 1)
+                    for f in p.fields
+                    if f.kind == "input"
+                )
+            if changed and last_t is not None and t_s - last_t < inhibit_s:
+                changed = False  # sent again by a later scan once the inhibit time is over
+            timer_due = timer_ms > 0 and last_t is not None and t_s - last_t >= timer_ms / 1000 - 1e-9
+            if changed or timer_due:
+                self.network.send_message(p.cob_id, data)
+                self.frames_sent += 1
+                self._sent[p.number] = data
+                self._last_tx_s[p.number] = t_s
+                sent_any = True
+        if sent_any:
+            self.network.send_message(self._header.cob_id, self._frame(self._header, t_s))
+            self.frames_sent += 1
+            self.headers_sent += 1
+
+    def _heartbeat(self, t_s: float) -> None:
+        period_s = self.node.nmt.heartbeat_ms / 1000
+        if period_s != self._hb_period_s and self._last_hb_s is not None:
+            self._next_hb_s = self._last_hb_s + period_s  # 0x1017 written: the new period counts from the last
+        self._hb_period_s = period_s
+        if period_s <= 0 or self._next_hb_s is None or t_s < self._next_hb_s - 1e-9:
+            return
+        self.network.send_message(0x700 + self.node_id, bytes([self.nmt_state]))
+        self.heartbeats_sent += 1
+        self._last_hb_s = t_s
+        self._next_hb_s += period_s
+        if self._next_hb_s <= t_s:  # the world stepped past several periods: do not burst
+            self._next_hb_s = t_s + period_s
+
+    def close(self) -> None:
+        """Leave the network."""
+        if self.node_id in self.network:
+            del self.network[self.node_id]
+
+
+__all__ = ["StripDevice", "HEADER_INDEX"]

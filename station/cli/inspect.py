@@ -1,0 +1,228 @@
+"""`station inspect --sim --scenario NAME --auto`: a whole inspection on the simulated deck, headless.
+
+The simulation drives the vehicle, the scenario supplies the operator's entries, the ticket is written to a
+file and the inspection is logged (raw samples, events, result, seal). ``--json`` prints the inspection id,
+measured loads and geometry, CG heights, threshold with its interval, verdict and ticket path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from model.units import DEG
+from station.errors import InputError
+
+HELP = "run an inspection headless (on the simulated deck with --sim --scenario NAME --auto)"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sim", action="store_true", help="use the simulated deck")
+    p.add_argument("--scenario", metavar="NAME", help="training scenario (config/scenarios/NAME.toml)")
+    p.add_argument("--auto", action="store_true", help="drive the vehicle and type the scenario's entries")
+    p.add_argument("--db", metavar="PATH", help="station log (SQLite file or database URL)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--time-scale", type=float, default=None, metavar="K", help="simulated data time per wall time")
+    p.add_argument("--config", metavar="FILE", help="station config (default config/station.toml)")
+    p.add_argument("--ticket-dir", metavar="DIR", default=None, help="where the ticket files go (default: tickets/)")
+    p.add_argument("--timeout", type=float, default=300.0, help="wall seconds allowed for each step")
+
+
+def _scenario(deck: Any, name: str) -> Any:
+    sc = getattr(deck, "scenario", None)
+    if sc is not None:
+        return sc
+    mod = importlib.import_module("sim.scenarios")  # loaded like the hardware factory does: sim stays optional
+    return mod.load_scenario(name)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not (args.sim and args.auto and args.scenario):
+        raise InputError(
+            "only the automatic simulated inspection runs headless",
+            "use --sim --scenario NAME --auto (an operator-driven inspection runs in `station console`)",
+        )
+    if args.time_scale is not None and not args.time_scale > 0:
+        raise InputError(f"--time-scale must be positive, got {args.time_scale}")
+    from station.config import load_station_config
+
+    cfg = load_station_config(args.config)
+    with SimSession(cfg, args.scenario, db=args.db, ticket_dir=args.ticket_dir, time_scale=args.time_scale) as ses:
+        if ses.recovered:
+            print(
+                f"station inspect: closed {len(ses.recovered)} inspection(s) left open: {ses.recovered}",
+                file=sys.stderr,
+            )
+        summary = ses.run(step_timeout_s=args.timeout)
+        scenario = ses.scenario
+    out = _output(summary, scenario)
+    if args.json:
+        print(json.dumps(out, indent=1, sort_keys=True, default=str))
+    else:
+        print(f"inspection {out['inspection_id']}: {out['verdict']}")
+        for g in out["groups"]:
+            load = "-" if g["load_n"] is None else f"{g['load_n'] / 9.80665:.0f} kg"
+            print(f"  {g['name']:<13} {load:>10}  axles {len(g['axles'])}  {g['skipped_reason'] or ''}")
+        for r in out["not_assessed"]:
+            print(f"  not assessed: {r}")
+        print(f"  ticket: {out['ticket_path']}")
+    return 0
+
+
+class SimSession:
+    """The simulated deck with a scenario, the log, and an Inspection over them; a context manager.
+
+    ``inspection_config`` overrides the one derived from the station config (tests use a quicker tilt).
+    """
+
+    def __init__(
+        self,
+        cfg: Any,
+        scenario: str,
+        *,
+        db: str | None = None,
+        ticket_dir: str | None = None,
+        time_scale: float | None = None,
+        inspection_config: Any = None,
+        analyse: Any = None,
+    ):
+        from station.deck_port import HardwareDeckPort, SimVehicleMover
+        from station.hardware import build_hardware, build_sim_deck
+        from station.inspection import Inspection, LogSampleSink, RepositoryLog
+        from station.log.repository import LogRepository
+        from station.log.writer import SampleWriter
+
+        self.cfg = cfg
+        self.ticket_dir = Path(ticket_dir or "tickets")
+        self.ticket_dir.mkdir(parents=True, exist_ok=True)
+        deck = build_sim_deck(cfg, time_scale=time_scale, scenario=scenario)
+        self.scenario = _scenario(deck, scenario)
+        self.repo = LogRepository.open(db)
+        self.writer = SampleWriter(self.repo.engine)
+        self.hw: Any = None
+        self.port: Any = None
+        self.inspection: Any = None
+        try:
+            self.hw = hw = build_hardware(cfg, sim=True, sim_deck=deck)
+            d = cfg.deck
+            self.port = HardwareDeckPort(
+                hw,
+                max_angle_rad=d.max_angle_deg * DEG,
+                scale_length_m=d.scale_end_x_m - d.scale_start_x_m,
+                tare_high_n=d.pad_tare_high_n,
+                tare_low_n=d.pad_tare_low_n,
+                clock=hw.clock.now_s,
+            )
+            self.store = RepositoryLog(self.repo, cfg.station.id, str(self.ticket_dir), software_version=_version())
+            self.recovered = self.store.recover_open()
+            self.inspection = Inspection(
+                self.port,
+                inspection_config or inspection_config_from(cfg),
+                sink=LogSampleSink(self.writer),
+                log_store=self.store,
+                clock=hw.clock.now_s,
+                ticket_writer=self.store.ticket_writer,
+                **({} if analyse is None else {"analyse": analyse}),
+            )
+            self.inspection.open()
+            self.mover = SimVehicleMover(
+                hw.sim.world.vehicle, (d.scale_start_x_m + d.scale_end_x_m) / 2, float(self.scenario.approach_speed_mps)
+            )
+        except BaseException:
+            self.close()
+            raise
+
+    def run(self, step_timeout_s: float = 300.0) -> dict[str, Any]:
+        """The whole automatic inspection; the summary (see Inspection.result_summary)."""
+        from station.inspection import run_auto
+
+        summary = run_auto(
+            self.inspection,
+            self.mover,
+            self.scenario.entries,
+            vehicle_id=f"SIM-{self.scenario.name}",
+            vehicle_class=self.scenario.vehicle_class,
+            step_timeout_s=step_timeout_s,
+        )
+        self.writer.flush()
+        return summary
+
+    def close(self) -> None:
+        parts = (
+            (self.inspection, "close"),
+            (self.port, "close"),
+            (self.hw, "close"),
+            (getattr(self, "store", None), "stop"),
+            (self.writer, "close"),
+        )
+        for obj, name in parts:
+            if obj is not None:
+                try:
+                    getattr(obj, name)()
+                except Exception:  # noqa: BLE001 - close everything whatever fails
+                    log.exception("closing %r failed", obj)
+        self.repo.close()
+
+    def __enter__(self) -> SimSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def inspection_config_from(cfg: Any) -> Any:
+    """InspectionConfig from the station config's [tilt] and [safety] tables."""
+    from station.inspection import InspectionConfig
+    from station.safety import SafetyConfig
+
+    t, s = cfg.tilt, cfg.safety
+    safety = SafetyConfig(
+        min_high_share=s.high_side_min_share,
+        trend_margin_rad=s.lift_margin_deg * DEG,
+        standstill_window_s=s.standstill_window_s,
+        standstill_max_std_n=s.standstill_max_std_n,
+        creep_total_frac=s.creep_total_frac,
+        creep_front_share=s.creep_front_share,
+        cargo_shift_share=s.cargo_shift_share,
+        angle_disagree_rad=s.angle_disagreement_deg * DEG,
+        estop_input=s.estop_input or "estop",
+    )
+    return InspectionConfig(
+        tilt_angle_rad=t.target_deg * DEG,
+        tilt_rate_rad_s=t.rate_deg_s * DEG,
+        hold_s=t.hold_s,
+        station={"id": cfg.station.id, "name": cfg.station.name, "software_version": _version()},
+        safety=safety,
+    )
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("tiltdeck")
+    except Exception:  # noqa: BLE001 - not installed: run from a checkout
+        return "0+checkout"
+
+
+def _output(summary: dict[str, Any], scenario: Any) -> dict[str, Any]:
+    a = summary.get("analysis") or {}
+    a = a if isinstance(a, dict) else {}
+    out = dict(summary)
+    out["scenario"] = scenario.name
+    out["expected_verdict"] = getattr(scenario, "expected_verdict", None)
+    out["cg_heights"] = [
+        {"group": c.get("group"), "apparent_m": c.get("apparent_z_m"), "model_m": c.get("model_z_m")}
+        for c in a.get("cg") or ()
+    ]
+    out["zs3_model_m"] = a.get("zs3_model_m")
+    out["threshold_g"] = a.get("threshold_g")
+    out["threshold_interval_g"] = a.get("interval_g")
+    out["limit_g"] = a.get("limit_g")
+    return out

@@ -1,0 +1,279 @@
+"""HardwareDeckPort: the DeckPort over the drivers of station.hardware.DeckHardware (real or simulated wires).
+
+Samples: each driver's listener turns its reading into a station.ports sample stamped with the host's
+monotonic clock at receipt (the load-cell frames also carry their 16-bit sequence counter, which the Daq
+uses as the timebase). Pad tare is removed here, so the station only ever sees net loads.
+
+Commands: ``stop_now()`` sends the quick stop at once from the calling thread (the safety monitor calls it on
+the acquisition thread). Every other command goes through one command thread in order, because enabling
+the CiA 402 drive waits for its statusword, which arrives on the same CANopen thread that delivers samples.
+A quick stop drops the commands still queued. The port also stops the jacks itself at either limit switch.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from model.recording import AxleGeometry
+from model.units import DEG
+
+from .ports import (
+    AngleSample,
+    DeckLimits,
+    DeviceHealth,
+    DriveSample,
+    DriveState,
+    LoadSample,
+    PadLoads,
+    SampleCallback,
+    StripEvent,
+)
+
+log = logging.getLogger(__name__)
+
+_STATES = {
+    "OPERATION ENABLED": DriveState.ENABLED,
+    "QUICK STOP ACTIVE": DriveState.QUICK_STOP,
+    "FAULT": DriveState.FAULT,
+    "FAULT REACTION ACTIVE": DriveState.FAULT,
+    "SWITCH ON DISABLED": DriveState.DISABLED,
+    "READY TO SWITCH ON": DriveState.DISABLED,
+    "SWITCHED ON": DriveState.DISABLED,
+    "NOT READY TO SWITCH ON": DriveState.DISABLED,
+}
+_PADS = ("high_front", "high_rear", "low_front", "low_rear")
+
+
+def drive_state(name: str) -> DriveState:
+    """The station's reduction of a CiA 402 state name."""
+    return _STATES.get(name, DriveState.UNKNOWN)
+
+
+class HardwareDeckPort:
+    """DeckPort over a DeckHardware. ``clock``: host seconds (monotonic) for the receive stamps."""
+
+    def __init__(
+        self,
+        hw: Any,
+        *,
+        max_angle_rad: float,
+        scale_length_m: float,
+        tare_high_n: float = 0.0,
+        tare_low_n: float = 0.0,
+        max_rate_rad_s: float = 1.0 * DEG,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self.hw = hw
+        self.kin = hw.kinematics
+        self.limits = DeckLimits(max_angle_rad, max_rate_rad_s, scale_length_m)
+        self.clock = clock
+        self._tare = (tare_high_n / 2, tare_high_n / 2, tare_low_n / 2, tare_low_n / 2)
+        self._callbacks: list[SampleCallback] = []
+        self._angle = math.nan
+        self._jack_angle = math.nan
+        self._loads = PadLoads(0.0, 0.0, 0.0, 0.0)
+        self._direction = 0  # +1 raising, -1 lowering, 0 still: for the limit-switch stops
+        self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
+        self._axles_from = -1
+        self._pending: queue.SimpleQueue[tuple[int, str, float] | None] = queue.SimpleQueue()
+        self._gen = 0  # bumped by stop_now: queued commands of an older generation are dropped
+        self._lock = threading.Lock()
+        self.command_errors: list[str] = []
+        self._worker = threading.Thread(target=self._run, name="deck-commands", daemon=True)
+        self._worker.start()
+        hw.drive.add_listener(self._on_drive)
+        hw.inclinometer.add_listener(self._on_angle)
+        hw.strip.add_event_listener(self._on_strip)
+        hw.loadcells.add_listener(self._on_loads)
+
+    # --- samples --------------------------------------------------------------------------
+    def subscribe(self, callback: SampleCallback) -> None:
+        self._callbacks.append(callback)
+
+    def _emit(self, sample: Any) -> None:
+        for cb in self._callbacks:
+            cb(sample)
+
+    def _on_drive(self, st: Any) -> None:
+        angle = self.kin.angle_from_stroke(st.position_m)
+        rate = self.kin.rate_for_jack_velocity(angle, st.velocity_m_s)
+        self._jack_angle = angle
+        if (self._direction < 0 and st.lower_limit) or (self._direction > 0 and st.upper_limit):
+            self._direction = 0
+            self.hw.drive.stop()  # one frame: safe on the CANopen thread
+            log.info("jacks at the %s limit switch: stopped", "lower" if st.lower_limit else "upper")
+        self._emit(
+            DriveSample(
+                None, self.clock(), drive_state(st.state), angle, rate, bool(st.lower_limit), bool(st.upper_limit)
+            )
+        )
+
+    def _on_angle(self, r: Any) -> None:
+        self._angle = r.angle_rad
+        self._emit(AngleSample(None, self.clock(), r.angle_rad))
+
+    def _on_strip(self, ev: Any) -> None:
+        self._emit(StripEvent(None, self.clock(), frozenset(ev.closed)))
+
+    def _on_loads(self, p: Any) -> None:
+        t = self._tare
+        loads = PadLoads(p.high_front_n - t[0], p.high_rear_n - t[1], p.low_front_n - t[2], p.low_rear_n - t[3])
+        self._loads = loads
+        faults = tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o) + tuple(
+            f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f
+        )
+        self._emit(LoadSample(int(p.seq), self.clock(), loads, bool(p.motion), faults))
+
+    # --- commands -------------------------------------------------------------------------
+    def stop_now(self) -> None:
+        with self._lock:
+            self._gen += 1
+            self._direction = 0
+        self.hw.drive.quick_stop()
+
+    def enable_drive(self) -> None:
+        self._enqueue("enable")
+
+    def disable_drive(self) -> None:
+        self._enqueue("disable")
+
+    def command_tilt_rate(self, rate_rad_s: float) -> None:
+        if abs(rate_rad_s) > self.limits.max_rate_rad_s:
+            raise ValueError(f"tilt rate {rate_rad_s / DEG:.3f} deg/s is above the deck's limit")
+        self._enqueue("rate", rate_rad_s)
+
+    def hold(self) -> None:
+        self._enqueue("hold")
+
+    def lower(self, rate_rad_s: float) -> None:
+        self._enqueue("lower", abs(rate_rad_s))
+
+    def _enqueue(self, name: str, value: float = 0.0) -> None:
+        with self._lock:
+            self._pending.put((self._gen, name, value))
+
+    def _run(self) -> None:
+        while True:
+            item = self._pending.get()
+            if item is None:
+                return
+            gen, name, value = item
+            with self._lock:
+                stale = gen != self._gen and name in ("rate", "enable")
+            if stale:
+                log.info("command %s dropped: a quick stop came after it", name)
+                continue
+            try:
+                self._execute(name, value)
+            except Exception as exc:  # noqa: BLE001 - report and go on; the monitor sees the drive state
+                msg = getattr(exc, "user_message", None) or str(exc)
+                self.command_errors.append(f"{name}: {msg}")
+                log.error("deck command %s failed: %s", name, msg)
+
+    def _execute(self, name: str, value: float) -> None:
+        drive = self.hw.drive
+        if name == "disable":
+            self._direction = 0
+            drive.disable()
+        elif name == "hold":
+            self._direction = 0
+            if drive.state == "OPERATION ENABLED":
+                drive.stop()
+        elif name == "enable":
+            if drive.state != "OPERATION ENABLED":
+                if drive.state == "QUICK STOP ACTIVE":
+                    drive.disable()
+                drive.enable()
+        elif name in ("rate", "lower"):
+            rate = value if name == "rate" else -value
+            if name == "lower" and drive.state != "OPERATION ENABLED":
+                if drive.state == "QUICK STOP ACTIVE":
+                    drive.disable()
+                drive.enable()
+            a = self._jack_angle if math.isfinite(self._jack_angle) else 0.0
+            v = self.kin.jack_velocity_for_rate(a, rate)
+            v = max(-drive.max_velocity_m_s, min(drive.max_velocity_m_s, v))
+            self._direction = 1 if rate > 0 else -1 if rate < 0 else 0
+            drive.set_velocity(v)
+
+    # --- readings -------------------------------------------------------------------------
+    def read_angle_rad(self) -> float:
+        return self._angle
+
+    def read_loads(self) -> PadLoads:
+        return self._loads
+
+    def read_strip(self) -> frozenset[int]:
+        return frozenset(self.hw.strip.closed)
+
+    def decoded_groups(self) -> tuple[tuple[str, tuple[AxleGeometry, ...]], ...]:
+        """Axle groups decoded from the strip's contacts (cached until a new contact arrives)."""
+        n = len(self.hw.strip.contacts)
+        if n != self._axles_from:
+            try:
+                groups = self.hw.strip.decode()
+            except Exception as exc:  # noqa: BLE001 - a decode error keeps the last good groups
+                log.warning("strip decode: %s", getattr(exc, "user_message", exc))
+            else:
+                self._groups = tuple(
+                    (g.name, tuple(AxleGeometry(**a.as_geometry_dict()) for a in g.axles)) for g in groups
+                )
+            self._axles_from = n
+        return self._groups
+
+    def reset_strip(self) -> None:
+        self.hw.strip.reset_contacts()
+        self._groups = ()
+        self._axles_from = -1
+
+    def health(self) -> Mapping[str, DeviceHealth]:
+        out: dict[str, DeviceHealth] = {}
+        for name in ("drive", "inclinometer", "strip"):
+            h = getattr(self.hw, name).health()
+            out[name] = DeviceHealth(
+                name, bool(h.healthy), h.heartbeat_age_s, sum(h.errors.values()), h.last_error or ""
+            )
+        lc = self.hw.loadcells.health()
+        msg = "; ".join(str(getattr(e, "user_message", e)) for e in lc.errors)
+        out["loadcells"] = DeviceHealth(
+            "loadcells", bool(lc.ok), lc.last_frame_age_s, sum(lc.counters.values()) if lc.counters else 0, msg
+        )
+        return out
+
+    def close(self) -> None:
+        self._pending.put(None)
+        self._worker.join(2.0)
+
+
+class SimVehicleMover:
+    """VehicleMover over the simulation's vehicle (sim.vehicle_motion.VehicleMotion, duck-typed)."""
+
+    def __init__(self, vehicle: Any, scale_centre_m: float, speed_mps: float = 1.0):
+        self.vehicle = vehicle
+        self._scale = _Centre(scale_centre_m)
+        self.speed_mps = speed_mps
+
+    def groups(self) -> tuple[str, ...]:
+        return tuple(self.vehicle.layout.groups)
+
+    def drive_to_group(self, index: int) -> None:
+        name = self.groups()[index]
+        self.vehicle.drive_to(self.vehicle.front_position_for_group(name, self._scale), self.speed_mps)
+
+    def arrived(self) -> bool:
+        """The last drive_to_group() is done and the vehicle stands still."""
+        return bool(self.vehicle.arrived and self.vehicle.standstill)
+
+    def drive_off(self) -> None:
+        self.vehicle.drive(self.speed_mps)
+
+
+class _Centre:
+    def __init__(self, centre_m: float):
+        self.centre_m = centre_m

@@ -1,0 +1,260 @@
+"""The hardware factory: ``build_hardware(config, sim=...)`` -> DeckHardware (drivers on real or simulated wires).
+
+``[hardware] kind = "sim"`` (or ``sim=True``) builds a SimDeck in process and connects the same drivers to its
+virtual CAN bus and pseudo-terminal; ``"canopen+serial"`` opens the configured python-can interface and serial
+port. This is the only module outside sim/ and tests that imports sim.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import canopen
+import serial
+
+from drivers.canopen_common import Clock, MonotonicClock, ScaledClock
+from drivers.inclinometer import Inclinometer
+from drivers.jack_drive import JackDrive
+from drivers.kinematics import DeckGeometry, DeckKinematics
+from drivers.loadcells import ChannelMap, LoadCells
+from drivers.strip_decoder import StripGeometry
+from drivers.switch_strip import SwitchStrip
+from station.config import StationConfig
+
+logger = logging.getLogger(__name__)
+
+
+class HardwareError(RuntimeError):
+    """The station cannot reach its devices; ``user_message`` says which and what to do."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.user_message = message
+
+
+def deck_geometry(config: StationConfig) -> DeckGeometry:
+    d = config.deck
+    return DeckGeometry(d.lever_arm_m, d.jack_base_x_m, d.jack_base_y_m, d.stroke_at_level_m)
+
+
+@dataclass
+class DeckHardware:
+    """The four device drivers, the deck kinematics, the clock all stamps use, and the SimDeck (or None)."""
+
+    drive: JackDrive
+    inclinometer: Inclinometer
+    strip: SwitchStrip
+    loadcells: LoadCells
+    kinematics: DeckKinematics
+    clock: Clock
+    network: canopen.Network
+    sim: Any = None  # sim.deck.SimDeck when simulated
+    _serial: Any = field(default=None, repr=False)
+    _closed: bool = field(default=False, repr=False)
+
+    def devices(self) -> dict[str, Any]:
+        return {
+            "drive": self.drive,
+            "inclinometer": self.inclinometer,
+            "strip": self.strip,
+            "loadcells": self.loadcells,
+        }
+
+    def close(self) -> None:
+        """Leave the drive disabled, stop every driver, close the port and bus, stop the SimDeck."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.drive.state not in ("UNKNOWN", "SWITCH ON DISABLED"):
+                self.drive.disable()
+        except Exception:  # noqa: BLE001 - closing must go on whatever the bus does
+            logger.exception("could not disable the drive on close")
+        self.loadcells.stop()
+        for dev in (self.drive, self.inclinometer, self.strip):
+            dev.close()
+        if self._serial is not None:
+            self._serial.close()
+        self.network.disconnect()
+        if self.sim is not None:
+            self.sim.stop()
+
+    def __enter__(self) -> DeckHardware:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def sim_deck_config(
+    config: StationConfig, time_scale: float | None = None, serial_mode: str = "pty", serial_port: int = 0
+) -> Any:
+    """The SimDeckConfig (sim.deck) that matches a station config."""
+    from sim.deck import SimDeckConfig
+
+    return SimDeckConfig(
+        geometry=deck_geometry(config),
+        max_angle_deg=config.deck.max_angle_deg,
+        drive_node_id=config.drive.node_id,
+        inclinometer_node_id=config.inclinometer.node_id,
+        strip_node_id=config.strip.node_id,
+        time_scale=time_scale if time_scale is not None else config.hardware.time_scale,
+        pad_tare_high_n=config.deck.pad_tare_high_n,
+        pad_tare_low_n=config.deck.pad_tare_low_n,
+        full_scale_n=config.loadcells.full_scale_n,
+        loadcell_rate_hz=config.loadcells.rate_hz,
+        channel_map=config.loadcells.channel_map,
+        serial=serial_mode,
+        serial_port=serial_port,
+    )
+
+
+def build_sim_deck(
+    config: StationConfig,
+    *,
+    time_scale: float | None = None,
+    serial_mode: str = "pty",
+    serial_port: int = 0,
+    scenario: str | None = None,
+) -> Any:
+    """A SimDeck (not started) for a station config, optionally with a training scenario from config/scenarios.
+
+    A scenario needs ``sim.scenarios.build_sim_deck(name, sim_config) -> SimDeck``.
+    """
+    from sim.deck import SimDeck
+
+    cfg = sim_deck_config(config, time_scale, serial_mode, serial_port)
+    if scenario is None:
+        return SimDeck(cfg)
+    try:
+        scenarios = importlib.import_module("sim.scenarios")
+    except ImportError:
+        raise HardwareError("scenarios are not available in this build (sim/scenarios.py is missing)") from None
+    builder = getattr(scenarios, "build_sim_deck", None)
+    if builder is None:
+        raise HardwareError("sim/scenarios.py has no build_sim_deck(name, config): cannot load a scenario")
+    d = config.deck
+    return builder(scenario, cfg, strip_x_m=d.strip_x_m, scale_start_m=d.scale_start_x_m, scale_end_m=d.scale_end_x_m)
+
+
+def build_hardware(
+    config: StationConfig,
+    sim: bool | None = None,
+    *,
+    time_scale: float | None = None,
+    sim_deck: Any = None,
+    configure: bool = True,
+) -> DeckHardware:
+    """Connect the drivers to the simulated deck (``sim`` or kind = "sim") or to the configured hardware.
+
+    ``sim_deck``: an already built (not started) SimDeck to use, e.g. with a vehicle on it. ``configure``: run each
+    driver's SDO set-up and NMT start (and start the load-cell reader).
+    """
+    use_sim = sim if sim is not None else config.hardware.kind == "sim"
+    deck: Any = None
+    clock: Clock
+    if use_sim:
+        from sim.deck import SimDeck
+
+        deck = sim_deck if sim_deck is not None else SimDeck(sim_deck_config(config, time_scale))
+        deck.start()
+        bus = deck.open_can_bus()
+        clock = deck.clock
+        scale = float(deck.config.time_scale)
+        port_url = deck.serial_url
+    else:
+        h = config.hardware
+        try:
+            bus = can.Bus(interface=h.can_interface, channel=h.can_channel, bitrate=h.can_bitrate)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise HardwareError(
+                f"cannot open CAN interface {h.can_interface!r} channel {h.can_channel!r}: {exc}; check [hardware] "
+                "can_interface/can_channel in the station config, the adapter and its driver, or use --sim"
+            ) from None
+        # a `station sim-deck` process may run faster than real time: stamps and timeouts follow its data time
+        scale = h.time_scale
+        clock = MonotonicClock() if scale == 1.0 else ScaledClock(scale)
+        port_url = h.serial_port
+    network = canopen.Network(bus)
+    network.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
+    network.connect()
+    hb_timeout_s = config.safety.heartbeat_timeout_ms / 1000.0
+    drivers: list[Any] = []
+    port: Any = None
+    try:
+        drive = JackDrive(
+            network,
+            config.drive.node_id,
+            clock=clock,
+            heartbeat_ms=config.drive.heartbeat_ms,
+            heartbeat_timeout_s=hb_timeout_s,
+            max_velocity_m_s=config.drive.max_velocity_m_s,
+            master_node_id=config.drive.master_node_id or None,
+            master_heartbeat_ms=config.drive.heartbeat_ms,
+            consumer_timeout_ms=config.drive.consumer_timeout_ms,
+        )
+        drivers.append(drive)
+        incl = Inclinometer(
+            network,
+            config.inclinometer.node_id,
+            clock=clock,
+            heartbeat_ms=config.inclinometer.heartbeat_ms,
+            heartbeat_timeout_s=hb_timeout_s,
+        )
+        drivers.append(incl)
+        geometry = StripGeometry(config.strip.switches, config.strip.pitch_m, config.strip.first_switch_y_m)
+        strip = SwitchStrip(
+            network,
+            config.strip.node_id,
+            geometry=geometry,
+            clock=clock,
+            heartbeat_ms=config.strip.heartbeat_ms,
+            heartbeat_timeout_s=hb_timeout_s,
+        )
+        drivers.append(strip)
+        try:
+            port = serial.serial_for_url(port_url, baudrate=config.hardware.serial_baud, timeout=0.05)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise HardwareError(
+                f"cannot open the load-cell serial port {port_url!r}: {exc}; check [hardware] serial_port"
+            ) from None
+        lc = config.loadcells
+        loadcells = LoadCells(
+            port,
+            ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
+            full_scale_n=lc.full_scale_n,
+            time_scale=scale,
+            # a pseudo-terminal's latency spikes past 100 ms under load: host-time floor on the simulated deck only
+            min_host_timeout_s=0.25 if deck is not None else 0.0,
+        )
+        hw = DeckHardware(drive, incl, strip, loadcells, DeckKinematics(deck_geometry(config)), clock, network, deck)
+        hw._serial = port
+        if configure:
+            loadcells.start()  # first: the indicator streams from power-on, the reader must not fall behind
+            for dev in (drive, incl, strip):
+                dev.configure()
+        return hw
+    except BaseException:
+        for d in drivers:
+            d.close()
+        if port is not None:
+            port.close()
+        network.disconnect()
+        if deck is not None:
+            deck.stop()
+        raise
+
+
+def wait_until(predicate: Any, clock: Clock, timeout_s: float) -> bool:
+    """Poll ``predicate()`` until true or ``timeout_s`` of clock time passes; return its last value."""
+    end = clock.now_s() + timeout_s
+    while not predicate():
+        if clock.now_s() > end:
+            return bool(predicate())
+        time.sleep(0.002)
+    return True

@@ -1,0 +1,1269 @@
+"""The headless inspection runner: one ``Inspection`` session per deck, used by the CLI and the console.
+
+It wires the acquisition (station.daq), the safety monitor (station.safety) and the sequencer
+(station.sequencer) over a DeckPort. Operator actions are methods; automatic events (group on the scale,
+standstill, target angle, level) come from the samples on the acquisition thread. ``snapshot()`` is a
+thread-safe, immutable view for the console (10-20 Hz). SI units throughout (angles rad, loads N, s).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from datetime import UTC, datetime
+from typing import Any, Protocol
+
+import numpy as np
+
+from model.recording import GROUP_NAMES, AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
+from model.units import DEG
+
+from .daq import Daq, DeckState, RawSink, StampedSample
+from .errors import InputError, SafetyTrip, SequenceError, StationError
+from .ports import DeckPort, DeviceHealth, PadLoads
+from .safety import (
+    HARD_MAX_ANGLE_RAD,
+    Reaction,
+    SafetyConfig,
+    SafetyMonitor,
+    Trip,
+    TripCause,
+    is_level,
+    is_standstill,
+)
+from .sequencer import INSTRUCTIONS, OPERATOR_EVENTS, Event, Sequencer, State, TransitionRecord
+
+log = logging.getLogger(__name__)
+
+GROUP_LABELS = {"front": "front axle", "tractor_rear": "tractor rear group", "trailer": "trailer group"}
+TILT_GROUPS = ("tractor_rear", "trailer")  # the report tilts the rear groups; the front axle is weighed
+NOT_ASSESSED = "not assessed"
+# Trips after which the tilt samples so far are kept: the guard ended the tilt because the vehicle neared lift.
+KEEP_TILT_ON = (TripCause.HIGH_SIDE_LOAD, TripCause.LIFT_PREDICTED)
+
+
+@dataclass(frozen=True)
+class InspectionConfig:
+    """Procedure settings. Angles rad, rates rad/s, loads N, times s of data time."""
+
+    tilt_angle_rad: float = 6.0 * DEG
+    tilt_rate_rad_s: float = 0.25 * DEG
+    hold_s: float = 2.0
+    lower_rate_rad_s: float = 0.25 * DEG
+    angle_margin_rad: float = 0.5 * DEG  # the angle guard trips this far above the target
+    expected_groups: int = 3
+    motion_std_factor: float = 3.0  # standstill is lost above this times the standstill threshold
+    scale_margin_m: float = 0.2  # a group must fit the scale length minus this
+    change_frac: float = 0.10  # the next group counts once the scale total moved this much from the last group
+    watchdog_grace_s: float = 1.0  # the watchdogs arm this long after every stream has started
+    home_tol_rad: float = 0.02 * DEG  # lowering is complete at the lower limit switch or within this of 0
+    time_scale: float = 1.0
+    station: Mapping[str, Any] = field(default_factory=lambda: {"id": "sim", "name": "simulated deck"})
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+
+def checked_config(cfg: InspectionConfig, deck_max_angle_rad: float) -> InspectionConfig:
+    """Validate ``cfg`` against the deck and derive the safety angle limit; InputError if impossible."""
+    limit = min(deck_max_angle_rad, HARD_MAX_ANGLE_RAD)
+    if not 0 < cfg.tilt_angle_rad <= limit + 1e-12:
+        raise InputError(
+            f"tilt angle {cfg.tilt_angle_rad / DEG:.2f} deg is above the deck's limit {limit / DEG:.2f} deg",
+            "set the station's tilt angle to at most the deck limit (default 6 deg)",
+        )
+    if not 0 < cfg.tilt_rate_rad_s <= 1.0 * DEG:
+        raise InputError(f"tilt rate {cfg.tilt_rate_rad_s / DEG:.3f} deg/s is outside (0, 1] deg/s")
+    if cfg.expected_groups < 1 or cfg.expected_groups > len(GROUP_NAMES):
+        raise InputError(f"expected_groups must be 1..{len(GROUP_NAMES)}, got {cfg.expected_groups}")
+    from dataclasses import replace
+
+    guard = min(cfg.tilt_angle_rad + cfg.angle_margin_rad, limit)
+    return replace(cfg, safety=replace(cfg.safety, max_angle_rad=guard, lower_rate_rad_s=cfg.lower_rate_rad_s))
+
+
+class InspectionLog(Protocol):
+    """What the runner needs from the station log (RepositoryLog adapts station.log.repository)."""
+
+    def begin(self, meta: Mapping[str, Any]) -> int: ...
+
+    def event(self, inspection_id: int, t_s: float, kind: str, text: str) -> None: ...
+
+    def group(self, inspection_id: int, name: str) -> int: ...
+
+    def group_weighed(self, group_id: int, high_n: float, low_n: float, axles: tuple[AxleGeometry, ...]) -> None: ...
+
+    def group_skipped(self, group_id: int, reason: str) -> None: ...
+
+    def close(self, inspection_id: int, recording: Recording | None, summary: Mapping[str, Any]) -> None: ...
+
+
+class AnalysisUnavailable(StationError):  # noqa: N818
+    """model.analysis is not part of this build."""
+
+
+def _analyse(recording: Recording) -> Any:
+    """The one call into the analysis (model.analysis.analyse)."""
+    try:
+        from model.analysis import analyse  # type: ignore[import-not-found,unused-ignore]
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("model.analysis"):
+            raise AnalysisUnavailable(
+                "the analysis (model.analysis) is not installed in this build", "the measurements are kept"
+            ) from None
+        raise
+    return analyse(recording)
+
+
+@dataclass(frozen=True)
+class ActionView:
+    name: str
+    enabled: bool
+    reason: str = ""  # why it is disabled
+
+
+@dataclass(frozen=True)
+class EventView:
+    t_s: float  # station time
+    kind: str  # transition | trip | operator | info
+    text: str
+
+
+@dataclass(frozen=True)
+class GroupView:
+    name: str
+    load_n: float | None
+    high_n: float | None
+    low_n: float | None
+    axles: int
+    status: str  # pending | weighed | tilted | skipped: reason
+
+
+@dataclass(frozen=True)
+class InspectionView:
+    """Everything the console shows, immutable. Angles rad, loads N."""
+
+    state: str
+    step: str
+    instruction: str
+    group: str | None
+    vehicle_id: str
+    inspection_id: int | None
+    actions: tuple[ActionView, ...]
+    angle_rad: float
+    jack_angle_rad: float
+    loads: PadLoads
+    groups: tuple[GroupView, ...]
+    drive_state: str
+    lower_limit: bool
+    upper_limit: bool
+    health: tuple[DeviceHealth, ...]
+    strip_closed: frozenset[int]
+    axles: tuple[AxleGeometry, ...]
+    events: tuple[EventView, ...]
+    fault: str | None
+    verdict: str | None
+    ticket_path: str | None
+    lost_samples: int
+
+
+@dataclass
+class _Group:
+    name: str
+    axles: tuple[AxleGeometry, ...] = ()
+    zero_high_n: float | None = None
+    zero_low_n: float | None = None
+    tilt: TiltSamples | None = None
+    skipped_reason: str | None = None
+    log_id: int | None = None
+
+
+_DIRECTIONS = {State.TILTING: "up", State.HOLDING: "hold", State.LOWERING: "down"}
+
+_ACTION_EVENTS: dict[str, Event] = {
+    "weigh": Event.WEIGH,
+    "tilt": Event.TILT,
+    "lower": Event.LOWER,
+    "next_group": Event.NEXT_GROUP,
+    "repeat_tilt": Event.REPEAT_TILT,
+    "skip_group": Event.SKIP_GROUP,
+    "abort": Event.ABORT,
+    "acknowledge_fault": Event.ACKNOWLEDGE,
+    "confirm_lowering": Event.CONFIRM_LOWER,
+    "submit_entries": Event.SUBMIT_ENTRIES,
+}
+assert set(_ACTION_EVENTS.values()) == set(OPERATOR_EVENTS)
+
+
+class Inspection:
+    """One deck's inspection session. Create, call ``open()``, then ``start(...)`` and the operator actions."""
+
+    def __init__(
+        self,
+        port: DeckPort,
+        config: InspectionConfig | None = None,
+        *,
+        sink: RawSink | None = None,
+        log_store: InspectionLog | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        analyse: Callable[[Recording], Any] = _analyse,
+        ticket_writer: Callable[[Recording, Any, Mapping[str, Any]], str | None] | None = None,
+    ):
+        self.port = port
+        self.config = checked_config(config or InspectionConfig(), port.limits.max_angle_rad)
+        self.clock = clock
+        self.log_store = log_store
+        self.analyse_fn = analyse
+        self.ticket_writer = ticket_writer
+        self.daq = Daq(port, sink, time_scale=self.config.time_scale)
+        self.monitor = SafetyMonitor(port, self.config.safety, on_trip=self._on_trip, clock=clock)
+        self.daq.add_listener(self.monitor.on_sample, first=True)
+        self.daq.add_listener(self._on_sample)
+        self._lock = threading.RLock()
+        self.seq = Sequencer(self, clock=clock, on_transition=self._on_transition)
+        self._events: deque[EventView] = deque(maxlen=200)
+        self._startup_checked = False
+        self._streams_t: float | None = None
+        self._keep_tilt = False
+        self._reset_session()
+        self._ticker: threading.Thread | None = None
+        self._stop_ticker = threading.Event()
+
+    # --- life cycle -----------------------------------------------------------------------
+    def _reset_session(self) -> None:
+        self.vehicle_id = ""
+        self.vehicle_class = ""
+        self.operator = ""
+        self.inspection_id: int | None = None
+        self.started_at: str | None = None
+        self._groups = [_Group(n) for n in GROUP_NAMES[: self.config.expected_groups]]
+        self._gi = 0
+        self._need_clear = False  # the previous group must leave the scale before the next counts
+        self._prev_total_n = 0.0
+        self._standstill = False
+        self._tilt_t: dict[str, float] = {}
+        self.entries: OperatorEntries | None = None
+        self.result: Any = None
+        self.not_assessed: list[str] = []
+        self.verdict: str | None = None
+        self.ticket_path: str | None = None
+        self.abort_reason: str | None = None
+        self.fault: Trip | None = None
+        self.summary: dict[str, Any] = {}
+
+    def open(self, watchdog_hz: float = 20.0) -> None:
+        """Start acquisition and (if ``watchdog_hz`` > 0) the watchdog ticker thread."""
+        self.daq.start()
+        if watchdog_hz > 0 and self._ticker is None:
+            self._ticker = threading.Thread(target=self._tick_loop, args=(1.0 / watchdog_hz,), daemon=True)
+            self._ticker.start()
+
+    def close(self) -> None:
+        self._stop_ticker.set()
+        if self._ticker is not None:
+            self._ticker.join(2.0)
+            self._ticker = None
+
+    def _tick_loop(self, period_s: float) -> None:
+        while not self._stop_ticker.wait(period_s):
+            try:
+                self.tick()
+            except Exception:  # noqa: BLE001 - the watchdog must keep running
+                log.exception("watchdog tick failed")
+
+    def tick(self) -> None:
+        """Slow checks that cannot wait for a sample: the data-age watchdogs and the drivers' health."""
+        self.monitor.check_watchdogs(self.daq.latest(), self.port.health())
+
+    @property
+    def started_up(self) -> bool:
+        """True once the first angle sample has been checked (level, or recovery)."""
+        return self._startup_checked
+
+    @property
+    def state(self) -> State:
+        return self.seq.state
+
+    @property
+    def group(self) -> _Group | None:
+        return self._groups[self._gi] if self._gi < len(self._groups) else None
+
+    # --- operator actions ---------------------------------------------------------------------
+    def start(self, vehicle_id: str, vehicle_class: str, operator: str) -> None:
+        """Identify the vehicle and begin (plate, permit or any id; the class sets the threshold)."""
+        for name, v in (("vehicle id", vehicle_id), ("vehicle class", vehicle_class), ("operator", operator)):
+            if not isinstance(v, str) or not v.strip():
+                raise InputError(f"{name} is empty", f"enter the {name} before starting")
+        with self._lock:
+            self._pending_id = (vehicle_id.strip(), vehicle_class.strip(), operator.strip())
+            self.seq.fire(Event.START, f"operator {operator.strip()}: start {vehicle_id.strip()}")
+
+    def weigh(self) -> None:
+        self._operator(Event.WEIGH, "operator: weigh")
+
+    def tilt(self) -> None:
+        self._operator(Event.TILT, "operator: tilt")
+
+    def lower(self) -> None:
+        self._operator(Event.LOWER, "operator: lower")
+
+    def next_group(self) -> None:
+        self._operator(Event.NEXT_GROUP, "operator: next group")
+
+    def repeat_tilt(self) -> None:
+        self._operator(Event.REPEAT_TILT, "operator: repeat tilt")
+
+    def confirm_lowering(self) -> None:
+        self._operator(Event.CONFIRM_LOWER, "operator confirmed lowering")
+
+    def skip_group(self, reason: str) -> None:
+        if not reason or not reason.strip():
+            raise InputError("a skipped group needs a reason", "say why the group is not measured")
+        with self._lock:
+            self._skip_reason = reason.strip()
+            self._operator(Event.SKIP_GROUP, f"operator: skip group ({reason.strip()})")
+
+    def abort(self, reason: str) -> None:
+        if not reason or not reason.strip():
+            raise InputError("an abort needs a reason", "say why the inspection is aborted")
+        with self._lock:
+            self.abort_reason = reason.strip()
+            self._operator(Event.ABORT, f"operator: abort ({reason.strip()})")
+
+    def estop(self, source: str = "console key") -> None:
+        """Software e-stop (the console key): quick stop and disable now, whatever the step."""
+        self.monitor.estop(source, self.daq.latest().t_s)
+
+    def acknowledge_fault(self) -> None:
+        with self._lock:
+            trip = self.monitor.acknowledge(self.daq.latest())
+            self._event("operator", f"fault acknowledged: {trip.cause.value}")
+            if self.seq.state is State.TRIPPED:
+                self.seq.fire(Event.ACKNOWLEDGE, f"operator acknowledged {trip.cause.value}")
+            self.fault = None
+
+    def submit_entries(self, entries: OperatorEntries) -> None:
+        if not isinstance(entries, OperatorEntries):
+            raise InputError("entries must be an OperatorEntries record")
+        with self._lock:
+            self._pending_entries = entries
+            self._operator(Event.SUBMIT_ENTRIES, "operator: entries submitted")
+            rec = self.recording()
+            run = not self.not_assessed
+        # The analysis and the ticket run outside the locks: the acquisition thread must never wait for them.
+        result: Any = None
+        error: BaseException | None = None
+        if run:
+            try:
+                result = self.analyse_fn(rec)
+            except Exception as exc:  # noqa: BLE001 - any analysis failure ends "not assessed", measurements kept
+                error = exc
+        with self._lock:
+            self._take_result(result, error)
+            self.seq.fire(Event.ANALYSED, f"verdict: {self.verdict}")
+            summary = self.summary = self.result_summary()
+            rec = self.recording()
+        if self.ticket_writer is not None:
+            try:
+                self.ticket_path = self.ticket_writer(rec, self.result, summary)
+            except StationError as exc:
+                self._event("info", f"ticket not written: {exc.user_message}")
+            self.summary["ticket_path"] = self.ticket_path
+        with self._lock:
+            self.seq.fire(Event.TICKET_DONE, f"ticket: {self.ticket_path or 'none'}")
+
+    def _operator(self, event: Event, cause: str) -> None:
+        with self._lock:
+            self._event("operator", cause)
+            self.seq.fire(event, cause)
+
+    # --- guards (named in station.sequencer.TRANSITIONS) ------------------------------------
+    def _latest(self) -> DeckState:
+        return self.daq.latest()
+
+    def _deck_level(self, s: DeckState) -> bool:
+        return is_level(s.angle_rad, self.config.safety.level_tol_rad)
+
+    def guard_may_start(self) -> str | None:
+        if self.monitor.latched is not None:
+            return "a safety fault is latched: acknowledge it first"
+        if not self._deck_level(self._latest()):
+            return "the deck is not level"
+        return None
+
+    def guard_drive_ready(self) -> str | None:
+        if self.monitor.latched is not None:
+            return "a safety fault is latched: acknowledge it first"
+        return None
+
+    def _fit_reason(self) -> str | None:
+        g = self.group
+        if g is None:
+            return "no group"
+        axles = self._group_axles(g.name)
+        spread = sum(a.spacing_to_previous_m or 0.0 for a in axles[1:])
+        room = self.port.limits.scale_length_m - self.config.scale_margin_m
+        if spread > room:
+            return f"the group does not fit the scale ({spread:.2f} m of axles on {room:.2f} m)"
+        return None
+
+    def _group_axles(self, name: str) -> tuple[AxleGeometry, ...]:
+        return dict(self.port.decoded_groups()).get(name, ())
+
+    def guard_standstill(self) -> str | None:
+        reasons = []
+        if not self._standstill:
+            reasons.append("the vehicle is not at standstill")
+        fit = self._fit_reason()
+        if fit:
+            reasons.append(fit)
+        return "; ".join(reasons) or None
+
+    def guard_tilt_allowed(self) -> str | None:
+        g = self.group
+        if g is None or g.name not in TILT_GROUPS:
+            return "the front axle is weighed, not tilted"
+        if self.monitor.latched is not None:
+            return "a safety fault is latched"
+        s = self._latest()
+        reasons = []
+        fit = self._fit_reason()
+        if fit:
+            reasons.append(fit)
+        reasons += self._interlocks(s)
+        return "; ".join(reasons) or None
+
+    def _interlocks(self, s: DeckState) -> list[str]:
+        from .safety import tilt_interlocks
+
+        on_scale = s.loads.total_n >= self.config.safety.min_on_scale_n
+        return tilt_interlocks(
+            s,
+            self.config.safety,
+            standstill=self._standstill,
+            group_on_scale=on_scale,
+            health=self.port.health(),
+            now_host_s=self.clock(),
+        )
+
+    def guard_measured(self) -> str | None:
+        g = self.group
+        return None if g is not None and g.zero_high_n is not None else "the group is not weighed yet"
+
+    def guard_measured_and_more(self) -> str | None:
+        return self.guard_measured() or self.guard_more_groups()
+
+    def guard_more_groups(self) -> str | None:
+        if self._gi + 1 < len(self._groups):
+            return None
+        return "that was the last group"
+
+    def guard_entries_valid(self) -> str | None:
+        e = getattr(self, "_pending_entries", None)
+        if e is None:
+            return "no entries"
+        if e.front_axle_capacity_kg is not None and not e.front_axle_capacity_kg > 0:
+            return "front axle capacity must be positive (kg)"
+        for k, v in e.spring_spacing_m.items():
+            if not (isinstance(v, (int, float)) and 0.3 < v < 2.0):
+                return f"spring spacing of {k} must be between 0.3 and 2.0 m, got {v!r}"
+        return None
+
+    def guard_deck_level(self) -> str | None:
+        s = self._latest()
+        return None if self._deck_level(s) and abs(s.velocity_rad_s) < 1e-4 else "the deck is not level"
+
+    def guard_level_inspecting(self) -> str | None:
+        if self.inspection_id is None and not self.vehicle_id:
+            return "no inspection"
+        return self.guard_deck_level()
+
+    def guard_level(self) -> str | None:
+        return self.guard_deck_level()
+
+    def guard_inspecting(self) -> str | None:
+        return None if self.vehicle_id else "no inspection"
+
+    # --- actions ------------------------------------------------------------------------------
+    def action_begin(self, cause: str) -> None:
+        vid, vclass, op = self._pending_id
+        self._reset_session()
+        self.vehicle_id, self.vehicle_class, self.operator = vid, vclass, op
+        self.started_at = datetime.now(UTC).isoformat(timespec="seconds")
+        self._prev_total_n = self._latest().loads.total_n
+        self._need_clear = self._prev_total_n >= self.config.safety.min_on_scale_n
+        self.port.reset_strip()
+        if self.log_store is not None:
+            self.inspection_id = self.log_store.begin(
+                {
+                    "vehicle_id": vid,
+                    "vehicle_class": vclass,
+                    "operator": op,
+                    "started_at": self.started_at,
+                    "station": dict(self.config.station),
+                }
+            )
+
+    def action_lower(self, cause: str) -> None:
+        self.port.enable_drive()
+        self.port.lower(self.config.lower_rate_rad_s)
+        self._tilt_t.setdefault("lower", self._latest().t_s)
+
+    def action_stop_level(self, cause: str) -> None:
+        self.port.hold()
+        self.port.disable_drive()
+
+    def _zero_loads(self) -> tuple[float, float, float, float]:
+        rows = self.daq.load_window(self.config.safety.standstill_window_s)
+        m = rows[:, 1:5].mean(axis=0) if len(rows) else np.zeros(4)
+        high = float(m[0] + m[1])
+        low = float(m[2] + m[3])
+        total = float(m.sum())
+        front = float(m[0] + m[2]) / total if total > 0 else math.nan
+        return high, low, total, front
+
+    def action_weigh(self, cause: str) -> None:
+        g = self.group
+        assert g is not None
+        high, low, _, _ = self._zero_loads()
+        g.zero_high_n, g.zero_low_n = high, low
+        self._prev_total_n = high + low
+        g.axles = self._group_axles(g.name)
+        if self.log_store is not None and g.log_id is not None:
+            try:
+                self.log_store.group_weighed(g.log_id, high, low, g.axles)
+            except StationError as exc:
+                self._event("info", f"log: {exc.user_message}")
+        self._event("info", f"{GROUP_LABELS[g.name]} weighed: {high + low:.0f} N (high {high:.0f}, low {low:.0f})")
+
+    def action_begin_tilt(self, cause: str) -> None:
+        g = self.group
+        assert g is not None
+        self.action_weigh(cause)
+        _, _, total, front = self._zero_loads()
+        g.tilt = None
+        self.monitor.arm_tilt(total, front)
+        self._tilt_t = {"up": self._latest().t_s}
+        self.port.enable_drive()
+        self.port.command_tilt_rate(self.config.tilt_rate_rad_s)
+
+    def action_hold(self, cause: str) -> None:
+        self.port.hold()
+        self._tilt_t["hold"] = self._latest().t_s
+
+    def action_finish_tilt(self, cause: str) -> None:
+        self.port.hold()
+        self.port.disable_drive()
+        self.monitor.disarm_tilt()
+        g = self.group
+        assert g is not None
+        self._build_tilt(g, self._latest().t_s)
+
+    def _build_tilt(self, g: _Group, t_end: float) -> None:
+        tt = self._tilt_t
+        rows = self.daq.tilt_rows(tt["up"], t_end)
+        t_hold = tt.get("hold", tt.get("lower", tt.get("trip", t_end)))
+        t_low = tt.get("lower", tt.get("trip", t_end))
+        direction = tuple("up" if t < t_hold else "hold" if t < t_low else "down" for t in rows[:, 0])
+        g.tilt = TiltSamples(
+            t_s=tuple(float(x) for x in rows[:, 0]),
+            theta_deg=tuple(float(x) / DEG for x in rows[:, 5]),
+            high_front_n=tuple(float(x) for x in rows[:, 1]),
+            high_rear_n=tuple(float(x) for x in rows[:, 2]),
+            low_front_n=tuple(float(x) for x in rows[:, 3]),
+            low_rear_n=tuple(float(x) for x in rows[:, 4]),
+            direction=direction,
+        )
+        top = float(rows[:, 5].max()) / DEG if len(rows) else math.nan
+        self._event("info", f"{GROUP_LABELS[g.name]} tilted: {len(rows)} samples up to {top:.2f} deg")
+
+    def _advance(self) -> None:
+        self._gi += 1
+        self._standstill = False
+        self._need_clear = True
+
+    def action_next_group(self, cause: str) -> None:
+        self._advance()
+
+    def action_groups_done(self, cause: str) -> None:
+        self._gi = len(self._groups)
+
+    def _skip(self) -> None:
+        g = self.group
+        assert g is not None
+        g.skipped_reason = getattr(self, "_skip_reason", None) or "skipped"
+        if not g.axles:
+            g.axles = self._group_axles(g.name)
+        self.monitor.disarm_tilt()
+        self._log_group(g)
+        if self.log_store is not None and g.log_id is not None:
+            try:
+                self.log_store.group_skipped(g.log_id, g.skipped_reason)
+            except StationError as exc:
+                self._event("info", f"log: {exc.user_message}")
+
+    def action_skip_group(self, cause: str) -> None:
+        self._skip()
+        self._advance()
+
+    def action_skip_last_group(self, cause: str) -> None:
+        self._skip()
+        self._gi = len(self._groups)
+
+    def action_tripped(self, cause: str) -> None:
+        self.monitor.disarm_tilt()
+        self._tilt_t.pop("level_stop", None)
+        self._keep_tilt = False
+        g = self.group
+        if g is not None and self.seq.state in (State.TILTING, State.HOLDING, State.LOWERING):
+            if self.fault is not None and self.fault.cause in KEEP_TILT_ON:
+                # the guard ended the tilt near lift: the samples so far are the measurement
+                self._tilt_t["trip"] = self._latest().t_s
+                self._keep_tilt = True
+            else:
+                g.tilt = None  # an interrupted tilt is not analysed (its raw samples stay in the log)
+
+    def action_acknowledged(self, cause: str) -> None:
+        self._standstill = False
+
+    def action_abort(self, cause: str) -> None:
+        self.port.hold()
+        self.port.disable_drive()
+        self.monitor.disarm_tilt()
+        self._finish_record("aborted", {"reason": self.abort_reason})
+
+    def action_abort_lowering(self, cause: str) -> None:
+        self.monitor.disarm_tilt()
+        self.action_lower(cause)
+
+    def action_aborted_level(self, cause: str) -> None:
+        self.action_stop_level(cause)
+        self._finish_record("aborted", {"reason": self.abort_reason})
+
+    def action_analyse(self, cause: str) -> None:
+        self.entries = self._pending_entries
+        for g in self._groups:  # the strip has seen the whole vehicle now: complete each group's geometry
+            axles = self._group_axles(g.name)
+            if axles and len(axles) >= len(g.axles):
+                g.axles = axles
+        reasons = self._coverage_reasons()
+        if reasons:
+            self.not_assessed = reasons
+            self.verdict = NOT_ASSESSED
+
+    def _take_result(self, result: Any, error: BaseException | None) -> None:
+        if self.not_assessed:
+            return
+        if error is not None:
+            msg = getattr(error, "user_message", None) or f"{type(error).__name__}: {error}"
+            if not hasattr(error, "user_message"):
+                log.error("analysis failed: %s", msg, exc_info=error)
+            self.not_assessed = [f"analysis: {msg}"]
+            self.verdict = NOT_ASSESSED
+            return
+        self.result = result
+        get = result.get if isinstance(result, Mapping) else lambda k: getattr(result, k, None)
+        v = get("verdict")
+        self.verdict = str(getattr(v, "value", v) or "unknown")
+        if get("assessed") is False or self.verdict.upper() == "NOT_ASSESSED":
+            self.verdict = NOT_ASSESSED
+            self.not_assessed = [f"analysis: {get('reason') or 'the roll model does not cover this vehicle'}"]
+
+    def action_ticket(self, cause: str) -> None:
+        """The verdict is in; the ticket is written by submit_entries outside the locks."""
+
+    def action_close(self, cause: str) -> None:
+        self._finish_record("done", self.summary)
+
+    def _finish_record(self, outcome: str, summary: Mapping[str, Any]) -> None:
+        if self.log_store is not None and self.inspection_id is not None:
+            try:
+                rec = self.recording() if any(g.zero_high_n is not None for g in self._groups) else None
+                self.log_store.close(self.inspection_id, rec, {"outcome": outcome, **summary})
+            except StationError as exc:
+                self._event("info", f"log: {exc.user_message}")
+
+    # --- results --------------------------------------------------------------------------------
+    def _coverage_reasons(self) -> list[str]:
+        reasons = []
+        for g in self._groups:
+            if g.skipped_reason:
+                reasons.append(f"{GROUP_LABELS[g.name]} not measured: {g.skipped_reason}")
+            elif g.zero_high_n is None:
+                reasons.append(f"{GROUP_LABELS[g.name]} not weighed")
+            elif g.name in TILT_GROUPS and g.tilt is None:
+                reasons.append(f"{GROUP_LABELS[g.name]} not tilted")
+        decoded = self.port.decoded_groups()
+        if len(decoded) > len(self._groups):
+            reasons.append(
+                f"unexpected number of axle groups: the strip found {len(decoded)}, "
+                f"the station measures {len(self._groups)}"
+            )
+        return reasons
+
+    def recording(self) -> Recording:
+        """The recording of what was measured so far (weighed groups only)."""
+        groups = tuple(
+            GroupRecord(
+                name=g.name,
+                axles=g.axles,
+                zero_high_n=g.zero_high_n if g.zero_high_n is not None else math.nan,
+                zero_low_n=g.zero_low_n if g.zero_low_n is not None else math.nan,
+                tilt=g.tilt,
+                skipped_reason=g.skipped_reason,
+            )
+            for g in self._groups
+            if g.zero_high_n is not None or g.skipped_reason
+        )
+        return Recording(
+            station=dict(self.config.station),
+            inspection={
+                "id": self.inspection_id,
+                "started_at": self.started_at,
+                "operator": self.operator,
+                "vehicle_id": self.vehicle_id,
+                "vehicle_class": self.vehicle_class,
+            },
+            groups=groups,
+            entries=self.entries or OperatorEntries(),
+            strip_events=tuple({"t_s": t, "closed": sorted(c)} for t, c in self.daq.strip_events),
+        )
+
+    def result_summary(self) -> dict[str, Any]:
+        """Plain-data summary for JSON and the ticket: ids, loads and geometry, result, verdict."""
+        groups = []
+        for g in self._groups:
+            groups.append(
+                {
+                    "name": g.name,
+                    "load_n": None if g.zero_high_n is None else g.zero_high_n + (g.zero_low_n or 0.0),
+                    "high_n": g.zero_high_n,
+                    "low_n": g.zero_low_n,
+                    "axles": [asdict(a) for a in g.axles],
+                    "tilt_samples": 0 if g.tilt is None else len(g.tilt),
+                    "skipped_reason": g.skipped_reason,
+                }
+            )
+        out: dict[str, Any] = {
+            "inspection_id": self.inspection_id,
+            "vehicle_id": self.vehicle_id,
+            "vehicle_class": self.vehicle_class,
+            "groups": groups,
+            "verdict": self.verdict,
+            "not_assessed": list(self.not_assessed),
+            "ticket_path": self.ticket_path,
+        }
+        if self.result is not None:
+            out["analysis"] = _plain(self.result)
+        return out
+
+    # --- sample-driven events -------------------------------------------------------------------
+    def _on_sample(self, sample: StampedSample, s: DeckState) -> None:
+        state = self.seq.state
+        if not self._startup_checked and sample.stream == "angle":
+            self._startup_checked = True
+            if state is State.IDLE and not self._deck_level(s):
+                self.seq.try_fire(Event.NOT_LEVEL, f"deck at {s.angle_rad / DEG:.2f} deg at start-up")
+            return
+        if not self.monitor.watchdogs_armed and all(dict(s.last_host_s).get(k) for k in ("loads", "angle", "drive")):
+            # every stream has started: arm the data-age watchdogs after a start-up grace
+            if self._streams_t is None:
+                self._streams_t = s.t_s
+            elif s.t_s - self._streams_t >= self.config.watchdog_grace_s:
+                self.monitor.arm_watchdogs()
+        if sample.stream == "loads":
+            self._on_loads(state, s)
+        elif sample.stream in ("angle", "drive"):
+            self._on_angle(state, s)
+
+    def _on_loads(self, state: State, s: DeckState) -> None:
+        sc = self.config.safety
+        total = s.loads.total_n
+        if state is State.APPROACH:
+            if self._need_clear:
+                # the previous group must leave (or the next arrive): the scale total moves away from its load
+                prev = self._prev_total_n
+                if total < sc.min_on_scale_n / 2 or abs(total - prev) > self.config.change_frac * max(prev, 1.0):
+                    self._need_clear = False
+            elif total >= sc.min_on_scale_n:
+                self.seq.try_fire(Event.ON_SCALE, f"scale load {total:.0f} N")
+            return
+        if state not in (State.SETTLING, State.READY):
+            return
+        if total < sc.min_on_scale_n / 2:
+            self._standstill = False
+            self.seq.try_fire(Event.OFF_SCALE, f"scale load {total:.0f} N")
+            return
+        rows = self.daq.load_window(sc.standstill_window_s)
+        totals = rows[:, 1:5].sum(axis=1) if len(rows) else np.zeros(0)
+        fronts = (rows[:, 1] + rows[:, 3]) / np.where(totals > 0, totals, np.nan) if len(rows) else np.zeros(0)
+        span = float(rows[-1, 0] - rows[0, 0]) if len(rows) > 1 else 0.0
+        full = span >= 0.9 * sc.standstill_window_s
+        k = self.config.motion_std_factor
+        if state is State.SETTLING:
+            still = is_standstill(totals, sc.standstill_max_std_n, 20, fronts, sc.standstill_max_share_std)
+            if full and not s.load_motion and still:
+                self._standstill = True
+                self.seq.try_fire(Event.STANDSTILL, f"scale total std {float(np.std(totals)):.0f} N over {span:.1f} s")
+        elif s.load_motion or not is_standstill(
+            totals, sc.standstill_max_std_n * k, 20, fronts, sc.standstill_max_share_std * k
+        ):
+            self._standstill = False
+            self.seq.try_fire(Event.MOTION, "scale load varies: the vehicle moves")
+
+    def _on_angle(self, state: State, s: DeckState) -> None:
+        a = s.angle_rad
+        if not math.isfinite(a):
+            return
+        # lowering ends on the lower limit switch (home); the angle alone only when it is at zero
+        level = s.lower_limit or abs(a) <= self.config.home_tol_rad
+        if state is State.TILTING and a >= self.config.tilt_angle_rad:
+            self.seq.try_fire(Event.AT_TARGET, f"deck at {a / DEG:.2f} deg")
+        elif state is State.HOLDING and s.t_s - self._tilt_t.get("hold", s.t_s) >= self.config.hold_s:
+            self.seq.try_fire(Event.HOLD_DONE, f"held {self.config.hold_s:.1f} s")
+        elif state in (State.LOWERING, State.ABORTING, State.RECOVERY_LOWERING) and level:
+            self.seq.try_fire(Event.LEVEL, f"deck at {a / DEG:.2f} deg")
+        elif (
+            state is State.TRIPPED
+            and level
+            and self.fault is not None
+            and self.fault.reaction is Reaction.LOWER
+            and "level_stop" not in self._tilt_t
+        ):
+            self._tilt_t["level_stop"] = s.t_s
+            self.port.hold()
+            self.port.disable_drive()
+            self._event("info", "deck level after the trip: drive disabled")
+            g = self.group
+            if self._keep_tilt and g is not None:
+                self._keep_tilt = False
+                self._build_tilt(g, s.t_s)
+
+    def _on_trip(self, trip: Trip) -> None:
+        with self._lock:
+            self.fault = trip
+            self._event("trip", trip.message())
+            if self.seq.candidates(Event.TRIP):
+                self.seq.fire(Event.TRIP, trip.message())
+
+    def _on_transition(self, rec: TransitionRecord) -> None:
+        self._event("transition", f"{rec.source.value} -> {rec.target.value}: {rec.event.value} ({rec.cause})")
+        g = self.group
+        if rec.target is State.SETTLING and g is not None:
+            self._log_group(g)
+        ctx = None
+        if g is not None and g.log_id is not None and self.inspection_id is not None:
+            if rec.target in (State.SETTLING, State.READY, State.WEIGHED, State.TILTED, *_DIRECTIONS):
+                ctx = (self.inspection_id, g.log_id, _DIRECTIONS.get(rec.target, "static"))
+            elif rec.target in (State.TRIPPED, State.ABORTING):
+                ctx = (self.inspection_id, g.log_id, "down" if self._latest().velocity_rad_s < 0 else "hold")
+        if hasattr(self.daq.sink, "context"):
+            self.daq.sink.context = ctx  # type: ignore[union-attr]
+
+    def _log_group(self, g: _Group) -> None:
+        if self.log_store is not None and self.inspection_id is not None and g.log_id is None:
+            try:
+                g.log_id = self.log_store.group(self.inspection_id, g.name)
+            except StationError as exc:
+                self._event("info", f"log: {exc.user_message}")
+
+    def _event(self, kind: str, text: str) -> None:
+        t = self.daq.latest().t_s
+        self._events.append(EventView(t, kind, text))
+        if self.log_store is not None and self.inspection_id is not None:
+            try:
+                self.log_store.event(self.inspection_id, t, kind, text)
+            except StationError as exc:
+                log.error("event not logged: %s", exc.user_message)
+
+    # --- the console's view ---------------------------------------------------------------------
+    def snapshot(self) -> InspectionView:
+        with self._lock:
+            s = self.daq.latest()
+            state = self.seq.state
+            g = self.group
+            label = GROUP_LABELS[g.name] if g else ""
+            step, text = INSTRUCTIONS[state]
+            fault = self.monitor.latched
+            text = text.format(
+                group=label,
+                Group=label[:1].upper() + label[1:],
+                fault=fault.message() if fault else "",
+                reason=self.abort_reason or "",
+            )
+            actions = [ActionView("estop", True)]
+            for name, ev in _ACTION_EVENTS.items():
+                why = self.seq.check(ev)
+                if ev is Event.ACKNOWLEDGE and fault is not None:
+                    why = None
+                actions.append(ActionView(name, why is None, why or ""))
+            groups = tuple(
+                GroupView(
+                    gg.name,
+                    None if gg.zero_high_n is None else gg.zero_high_n + (gg.zero_low_n or 0.0),
+                    gg.zero_high_n,
+                    gg.zero_low_n,
+                    len(gg.axles),
+                    f"skipped: {gg.skipped_reason}"
+                    if gg.skipped_reason
+                    else "tilted"
+                    if gg.tilt is not None
+                    else "weighed"
+                    if gg.zero_high_n is not None
+                    else "pending",
+                )
+                for gg in self._groups
+            )
+            return InspectionView(
+                state=state.value,
+                step=step,
+                instruction=text,
+                group=g.name if g else None,
+                vehicle_id=self.vehicle_id,
+                inspection_id=self.inspection_id,
+                actions=tuple(actions),
+                angle_rad=s.angle_rad,
+                jack_angle_rad=s.jack_angle_rad,
+                loads=s.loads,
+                groups=groups,
+                drive_state=s.drive_state.value,
+                lower_limit=s.lower_limit,
+                upper_limit=s.upper_limit,
+                health=tuple(self.port.health().values()),
+                strip_closed=s.strip_closed,
+                axles=tuple(a for _, axles in self.port.decoded_groups() for a in axles),
+                events=tuple(self._events)[-20:],
+                fault=fault.message() if fault else None,
+                verdict=self.verdict,
+                ticket_path=self.ticket_path,
+                lost_samples=self.daq.lost_samples,
+            )
+
+
+def _plain(obj: Any) -> Any:
+    """A JSON-able rendering of an analysis result (dataclasses, mappings, numbers, numpy)."""
+    for name in ("to_json_dict", "to_dict"):
+        if hasattr(obj, name):
+            return _plain(getattr(obj, name)())
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)
+
+
+__all__ = [
+    "AnalysisUnavailable",
+    "Inspection",
+    "InspectionConfig",
+    "InspectionLog",
+    "InspectionView",
+    "SafetyTrip",
+    "SequenceError",
+    "checked_config",
+]
+
+
+# --- the station log ------------------------------------------------------------------------------
+class LogSampleSink:
+    """The Daq's raw sink over station.log.writer.SampleWriter: every load sample of a group on the scale,
+    with the latest deck angle, queued as it arrives. ``context`` = (inspection id, group id, direction) is
+    set by the Inspection; outside a group nothing is written."""
+
+    def __init__(self, writer: Any, host_clock: Callable[[], float] = time.time):
+        self.writer = writer
+        self.context: tuple[int, int, str] | None = None
+        self.host_clock = host_clock
+        self._angle_rad = 0.0
+        self._seq = 0
+
+    def write(self, sample: StampedSample) -> None:
+        from .log.writer import Sample
+        from .ports import AngleSample, LoadSample
+
+        raw = sample.raw
+        if isinstance(raw, AngleSample):
+            self._angle_rad = raw.angle_rad
+            return
+        ctx = self.context
+        if ctx is None or not isinstance(raw, LoadSample):
+            return
+        ld = raw.loads
+        self._seq += 1
+        self.writer.put(
+            Sample(
+                ctx[0],
+                ctx[1],
+                self._seq,
+                sample.t_s,
+                self.host_clock(),
+                self._angle_rad / DEG,
+                ld.high_front_n,
+                ld.high_rear_n,
+                ld.low_front_n,
+                ld.low_rear_n,
+                ctx[2],
+            )
+        )
+
+
+class RepositoryLog:
+    """InspectionLog over station.log.repository.LogRepository, plus the ticket via station.ticket."""
+
+    def __init__(self, repo: Any, station_id: str, ticket_dir: str | None = None, software_version: str = ""):
+        self.repo = repo
+        self.station_id = station_id
+        self.ticket_dir = ticket_dir
+        self.software_version = software_version
+        # events are written by a thread of their own: a transition on the acquisition thread never waits for
+        # the database
+        self._events: queue.Queue[tuple[int, float, str, str] | None] = queue.Queue()
+        self._worker = threading.Thread(target=self._write_events, name="event-log", daemon=True)
+        self._worker.start()
+
+    def _write_events(self) -> None:
+        while True:
+            item = self._events.get()
+            try:
+                if item is None:
+                    return
+                self._event_now(*item)
+            except Exception:  # noqa: BLE001 - an event that cannot be logged must not stop the others
+                log.exception("event not logged")
+            finally:
+                self._events.task_done()
+
+    def flush(self) -> None:
+        """Wait until every queued event is written."""
+        self._events.join()
+
+    def stop(self) -> None:
+        self._events.put(None)
+        self._worker.join(5.0)
+
+    def recover_open(self) -> list[int]:
+        """Close inspections left open by a crash as ABORTED (their raw samples stay); returns their ids."""
+        ids = list(self.repo.open_inspections())
+        for i in ids:
+            self.repo.add_event(i, "recovery", "station restarted with this inspection open", severity="warning")
+            self.repo.close_inspection(i, "ABORTED", "the station stopped during the inspection (restart)")
+        return ids
+
+    def begin(self, meta: Mapping[str, Any]) -> int:
+        return int(
+            self.repo.create_inspection(
+                self.station_id,
+                operator=meta["operator"],
+                vehicle_id=meta["vehicle_id"],
+                vehicle_class=meta["vehicle_class"],
+                station_snapshot=meta.get("station"),
+            )
+        )
+
+    def event(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
+        self._events.put((inspection_id, t_s, kind, text))
+
+    def _event_now(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
+        sev = "warning" if kind == "trip" else "info"
+        try:
+            self.repo.add_event(inspection_id, kind, text, t_s=t_s, severity=sev)
+        except StationError:  # sealed already: the event stays at station level
+            self.repo.add_event(
+                None, kind, f"inspection {inspection_id}: {text}", t_s=t_s, severity=sev, station_id=self.station_id
+            )
+
+    def group(self, inspection_id: int, name: str) -> int:
+        return int(self.repo.add_group(inspection_id, name))
+
+    def group_weighed(self, group_id: int, high_n: float, low_n: float, axles: tuple[AxleGeometry, ...]) -> None:
+        self.repo.set_group_zero(group_id, high_n, low_n)
+        self.repo.set_group_geometry(group_id, axles)
+
+    def group_skipped(self, group_id: int, reason: str) -> None:
+        self.repo.skip_group(group_id, reason)
+
+    def close(self, inspection_id: int, recording: Recording | None, summary: Mapping[str, Any]) -> None:
+        self.flush()
+        detail = self.repo.get_inspection(inspection_id)
+        if detail.summary.closed_at is not None:
+            return  # the ticket closed and sealed it
+        if summary.get("outcome") == "aborted":
+            self.repo.close_inspection(inspection_id, "ABORTED", summary.get("reason") or "aborted")
+        else:
+            reason = "; ".join(summary.get("not_assessed") or []) or "no verdict"
+            self.repo.close_inspection(inspection_id, "NOT_ASSESSED", reason)
+
+    def ticket_writer(self, recording: Recording, result: Any, summary: Mapping[str, Any]) -> str | None:
+        """Store entries, strip events and result; close, seal and print the ticket to ``ticket_dir``."""
+        from . import ticket as tk
+
+        iid = summary["inspection_id"]
+        self.flush()  # every event before the seal
+        self.repo.set_entries(iid, recording.entries)
+        self.repo.set_strip_events(iid, list(recording.strip_events))
+        plain = summary.get("analysis") or {}
+        if result is not None:
+            self.repo.add_result(
+                iid,
+                plain if isinstance(plain, Mapping) else {"result": plain},
+                software_version=self.software_version,
+                config_hash=str(summary.get("config_hash", "")),
+            )
+        data = ticket_data(recording, summary)
+        backend = tk.FileBackend(self.ticket_dir) if self.ticket_dir else None
+        issued = tk.issue_ticket(self.repo, iid, data, backend)
+        if issued.printing is None:
+            return None
+        outcome = issued.printing.result(timeout=30)
+        if not outcome.ok:
+            raise InputError(f"ticket not printed: {outcome.message}")
+        return next((p for p in outcome.paths if p.endswith(".txt")), outcome.paths[0] if outcome.paths else None)
+
+
+def ticket_data(recording: Recording, summary: Mapping[str, Any]) -> Any:
+    """station.ticket.TicketData from the summary (analysis fields looked up by name, never invented)."""
+    from . import ticket as tk
+
+    a = summary.get("analysis") or {}
+    a = a if isinstance(a, Mapping) else {}
+    verdict = str(summary.get("verdict") or NOT_ASSESSED).upper().replace(" ", "_")
+    if verdict not in ("PASS", "FAIL", "REFER"):
+        verdict = "NOT_ASSESSED"
+    groups = tuple(
+        tk.TicketGroup(
+            name=GROUP_LABELS.get(g["name"], g["name"]),
+            axles=len(g["axles"]),
+            high_n=g["high_n"],
+            low_n=g["low_n"],
+            track_m=g["axles"][0]["track_m"] if g["axles"] else None,
+            note=g["skipped_reason"],
+        )
+        for g in summary["groups"]
+    )
+    interval = a.get("interval_g") or a.get("threshold_interval_g") or (None, None)
+    cg = tuple(
+        tk.TicketCg(
+            GROUP_LABELS.get(c.get("group", ""), str(c.get("group"))), c.get("apparent_z_m"), c.get("model_z_m")
+        )
+        for c in a.get("cg") or ()
+    )
+    wp = a.get("would_pass") or {}
+    return tk.TicketData(
+        station_id=str(recording.station.get("id", "")),
+        station_name=str(recording.station.get("name", "")),
+        time=datetime.now(UTC),
+        operator=str(recording.inspection.get("operator", "")),
+        vehicle_id=str(recording.inspection.get("vehicle_id", "")),
+        vehicle_class=str(recording.inspection.get("vehicle_class", "general")),
+        verdict=verdict,
+        reason="; ".join(summary.get("not_assessed") or []) or (None if verdict != "NOT_ASSESSED" else "no verdict"),
+        groups=groups,
+        threshold_g=a.get("threshold_g"),
+        threshold_lo_g=a.get("threshold_lo_g", interval[0]),
+        threshold_hi_g=a.get("threshold_hi_g", interval[1]),
+        limit_g=a.get("limit_g"),
+        limit_source=a.get("limit_source"),
+        cg=cg,
+        would_pass_cg_m=wp.get("zs3_max_m"),
+        would_pass_lower_by_m=wp.get("lower_load_by_m"),
+    )
+
+
+# --- the automatic run (station inspect --auto, the simulated deck) -------------------------------
+def wait_for(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.005) -> None:
+    """Poll ``pred`` (host time); StationError naming ``what`` on timeout."""
+    end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > end:
+            raise StationError(
+                f"timed out waiting for {what}", "the simulated deck may be overloaded: try a lower --time-scale"
+            )
+        time.sleep(poll_s)
+
+
+def _retry(action: Callable[[], None], timeout_s: float) -> None:
+    """An automatic operator: try again while the step refuses (standstill flickers as a vehicle settles)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            action()
+            return
+        except SequenceError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.02)
+
+
+def run_auto(
+    insp: Inspection,
+    mover: Any,
+    entries: OperatorEntries,
+    *,
+    vehicle_id: str,
+    vehicle_class: str,
+    operator: str = "auto",
+    step_timeout_s: float = 120.0,
+) -> dict[str, Any]:
+    """The whole inspection with the simulation driving the vehicle and ``entries`` typed in; the summary.
+
+    A safety trip during a tilt is acknowledged once the deck is safe; a group whose tilt it ended is kept
+    when the guard ended it near lift, otherwise the group is skipped with the trip as the reason.
+    """
+    wait_for(lambda: insp.started_up and insp.state in (State.IDLE, State.RECOVERY), step_timeout_s, "the deck")
+    if insp.state is State.RECOVERY:
+        insp.confirm_lowering()
+        wait_for(lambda: insp.state is State.IDLE, step_timeout_s, "the deck to lower at start-up")
+    insp.start(vehicle_id, vehicle_class, operator)
+    n = len(mover.groups())
+    for i in range(len(insp._groups)):
+        g = insp.group
+        assert g is not None
+        if i >= n:
+            insp.skip_group(f"the vehicle has no {GROUP_LABELS[g.name]}")
+            continue
+        mover.drive_to_group(i)
+        wait_for(mover.arrived, step_timeout_s, f"the vehicle to stop with the {GROUP_LABELS[g.name]} on the scale")
+        wait_for(lambda: insp.state is State.READY, step_timeout_s, f"the {GROUP_LABELS[g.name]} at standstill")
+        fit = insp._fit_reason()
+        if fit:
+            insp.skip_group(fit)
+            continue
+        if g.name in TILT_GROUPS:
+            wait_for(
+                lambda: insp.guard_tilt_allowed() is None or insp.state is not State.READY,
+                step_timeout_s,
+                "the tilt interlocks",
+            )
+            _retry(insp.tilt, step_timeout_s)
+            wait_for(lambda: insp.state in (State.TILTED, State.TRIPPED), step_timeout_s, "the tilt")
+            if insp.state is State.TRIPPED:
+                trip = insp.monitor.latched
+                reason = trip.message() if trip else "safety trip"
+                if trip is not None and trip.reaction is Reaction.LOWER:
+                    wait_for(lambda: "level_stop" in insp._tilt_t, step_timeout_s, "the deck to lower after the trip")
+                insp.acknowledge_fault()
+                if insp.state is State.RECOVERY:
+                    insp.confirm_lowering()
+                wait_for(lambda: insp.state is State.READY, step_timeout_s, "standstill after the trip")
+                if g.tilt is None:
+                    insp.skip_group(f"tilt stopped by the safety monitor: {reason}")
+                    continue
+        else:
+            _retry(insp.weigh, step_timeout_s)
+        insp.next_group()
+    insp.submit_entries(entries)
+    return insp.result_summary()

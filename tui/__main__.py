@@ -1,0 +1,45 @@
+"""`python -m tui [--sim] [--config FILE] [--db PATH] [--scenario NAME] [--time-scale K]`: the operator console.
+
+`station console` starts this module (the station package never imports the console)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sim", action="store_true", help="use the simulated deck")
+    p.add_argument("--config", metavar="FILE", help="station config (default config/station.toml)")
+    p.add_argument("--db", metavar="PATH", help="station log: SQLite file or database URL (default: [log] url)")
+    p.add_argument("--scenario", metavar="NAME", help="training scenario on the simulated deck (config/scenarios)")
+    p.add_argument("--time-scale", type=float, default=None, metavar="K", help="sim: data time per wall time")
+    p.add_argument("--ticket-dir", metavar="DIR", default=None, help="where ticket files go (default [ticket])")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="station console", description="The tilt-deck operator console.")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    from .app import make_app
+    from .session import SessionError
+
+    try:
+        app = make_app(
+            args.config,
+            sim=True if args.sim else None,
+            db=args.db,
+            scenario=args.scenario,
+            time_scale=args.time_scale,
+            ticket_dir=args.ticket_dir,
+        )
+    except SessionError as exc:
+        print(f"station console: error: {exc.user_message}", file=sys.stderr)
+        return 2
+    app.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,359 @@
+"""The operator console: a Textual app over a ConsoleSession (tui.session).
+
+The screen refreshes from ``inspection.snapshot()`` at 10-20 Hz (set_interval); operator actions run one
+after another on a single worker thread (they may touch the database or wait for the printer), and the
+e-stop runs on its own thread at once, so neither the acquisition nor the screen ever waits for the other.
+``make_app(config, sim=..., db=...)`` builds the session and the app; the app closes the session on exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.containers import Vertical
+from textual.screen import ModalScreen
+from textual.widgets import Input, Label, Static
+
+from model.recording import OperatorEntries
+
+from .calibration import CalibrationScreen
+from .deck import DeckScreen
+from .help import HelpScreen
+from .keys import ACTION_HELP, ACTION_KEYS, ESTOP_KEY, SCREEN_KEYS
+from .result import ResultScreen
+from .review import ReviewScreen
+from .session import ConsoleSession, build_session
+from .training import TrainingScreen
+from .vehicle import REAR_GROUPS, VehicleScreen
+from .widgets import RunLater, post_call
+
+log = logging.getLogger(__name__)
+
+MESSAGE_HOLD_S = 8.0  # an operator message stays this long on the deck screen (wall s)
+
+
+class ReasonScreen(ModalScreen[str | None]):
+    """Asks for the reason of a skip or an abort; Enter accepts, Esc cancels."""
+
+    BINDINGS = [Binding("escape", "cancel", "cancel")]
+
+    def __init__(self, question: str) -> None:
+        super().__init__()
+        self.question = question
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="reason-box"):
+            yield Label(self.question)
+            yield Input(id="reason-input", placeholder="reason (required)")
+            yield Static("Enter: accept   Esc: cancel", id="reason-why")
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        if not event.value.strip():
+            self.query_one("#reason-why", Static).update("! a reason is required (Esc cancels)")
+            return
+        self.dismiss(event.value.strip())
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+
+class StationConsole(App[None]):
+    """The tilt-deck console. ``live=False`` draws once and never refreshes (frozen snapshot tests)."""
+
+    CSS_PATH = "styles.tcss"
+    ENABLE_COMMAND_PALETTE = False
+    TITLE = "tilt-deck station"
+    BINDINGS = [
+        Binding(ESTOP_KEY, "estop", "E-STOP", priority=True),
+        Binding("f1", "help", "help"),
+        *(Binding(key, f"step('{name}')", ACTION_HELP[name], show=False) for name, key in ACTION_KEYS.items()),
+        *(Binding(k, f"show('{name}')", text, show=False) for k, (name, text) in SCREEN_KEYS.items()),
+    ]
+
+    def __init__(
+        self,
+        session: ConsoleSession,
+        *,
+        refresh_hz: float = 15.0,
+        live: bool = True,
+        owns_session: bool = False,
+        catalogs: tuple[Any, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        if not 1.0 <= refresh_hz <= 30.0:
+            raise ValueError(f"refresh rate {refresh_hz} Hz is outside 1..30 Hz")
+        self.session = session
+        self.refresh_hz = refresh_hz
+        self.live = live
+        self.owns_session = owns_session
+        self._catalogs = catalogs
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="console-action")
+        self._pending = 0
+        self._pending_lock = threading.Lock()
+        self.message = ""
+        self._message_t = 0.0
+        self.refreshes = 0  # redraws done (the benchmark reads it)
+        self._last_state = ""
+        self._shown_result_for: object = None
+
+    # --- set-up ----------------------------------------------------------------------------
+    def on_mount(self) -> None:
+        s = self.session
+        tyres, susp = self._catalogs or _load_catalogs()
+        suspensions = {g: [(f"{e.id} ({e.kind})", e.id) for e in susp.for_position(g)] for g in REAR_GROUPS}
+        self.install_screen(DeckScreen(s.max_angle_rad, s.strip_switches), name="deck")
+        self.install_screen(
+            VehicleScreen(s.vehicle_classes, tyres.codes, suspensions, _tyre_lookup(tyres)), name="vehicle"
+        )
+        self.install_screen(ResultScreen(), name="result")
+        self.install_screen(ReviewScreen(s.repo, s.ticket_dir), name="review")
+        self.install_screen(CalibrationScreen(s), name="calibration")
+        self.install_screen(TrainingScreen(s), name="training")
+        self.push_screen("deck")
+        self.call_after_refresh(self.refresh_view)
+        if self.live:
+            self.set_interval(1.0 / self.refresh_hz, self.refresh_view)
+
+    def on_run_later(self, message: RunLater) -> None:
+        message.fn(*message.args)
+
+    def on_unmount(self) -> None:
+        # an action still running (a slow printer) finishes on its own thread; its result is dropped
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        if self.owns_session:
+            self.session.close()
+
+    # --- the refresh ----------------------------------------------------------------------
+    def refresh_view(self) -> None:
+        """Redraw the current screen from one snapshot; follow the inspection to the next screen it needs."""
+        try:
+            view = self.session.inspection.snapshot()
+        except Exception as exc:  # noqa: BLE001 - the screen must keep running
+            log.exception("snapshot failed")
+            self.set_message(f"! station state unavailable: {exc}")
+            return
+        self.refreshes += 1
+        if self.message and time.monotonic() - self._message_t > MESSAGE_HOLD_S:
+            self.message = ""
+        screen = self.screen
+        if isinstance(screen, DeckScreen):
+            screen.show(view, self.session.station_name or self.session.station_id, self.message)
+        elif isinstance(screen, TrainingScreen):
+            screen.show(view)
+        if view.state != self._last_state:
+            self._on_state(view)
+            self._last_state = view.state
+
+    def _on_state(self, view: Any) -> None:
+        if view.state == "entries" and isinstance(self.screen, DeckScreen):
+            self.set_message("all groups measured: enter the tyres and suspensions (Vehicle screen)")
+            self.switch_to("vehicle")
+        elif view.state == "done" and self._shown_result_for != view.inspection_id:
+            self.show_result()
+
+    def set_message(self, text: str) -> None:
+        self.message = text
+        self._message_t = time.monotonic()
+        screen = self.screen
+        setter = getattr(screen, "set_message", None)
+        if callable(setter) and (screen.is_mounted or isinstance(screen, ResultScreen)):
+            setter(text)
+
+    # --- screens ----------------------------------------------------------------------------
+    def switch_to(self, name: str) -> None:
+        if self.screen.name != name and not isinstance(self.screen, ModalScreen):
+            self.switch_screen(name)
+            self.call_after_refresh(self.refresh_view)
+
+    def action_show(self, name: str) -> None:
+        if name == "result":
+            self.get_screen("result", ResultScreen).set_result(self.session.result_dict())
+        self.switch_to(name)
+
+    def action_help(self) -> None:
+        screen = self.screen
+        keys = screen.help_keys() if hasattr(screen, "help_keys") else []
+        self.push_screen(HelpScreen(getattr(screen, "HELP_TITLE", "console"), keys))
+
+    def show_result(self) -> None:
+        view = self.session.inspection.snapshot()
+        self._shown_result_for = view.inspection_id
+        self.get_screen("result", ResultScreen).set_result(self.session.result_dict())
+        self.switch_to("result")
+        ticket = view.ticket_path
+        self.set_message(f"ticket: {ticket}" if ticket else "no ticket was printed (see the events)")
+
+    # --- operator actions ---------------------------------------------------------------------
+    @property
+    def busy(self) -> bool:
+        """True while an operator action is still running on the action thread."""
+        return self._pending > 0
+
+    def submit_action(
+        self, label: str, fn: Callable[..., Any], *args: Any, then: Callable[[], None] | None = None
+    ) -> Future[Any]:
+        """Run ``fn(*args)`` on the action thread; errors come back as the operator message."""
+        with self._pending_lock:
+            self._pending += 1
+
+        def job() -> None:
+            try:
+                fn(*args)
+            except Exception as exc:  # noqa: BLE001 - every failure is shown, none is lost
+                msg = getattr(exc, "user_message", None)
+                if msg is None:
+                    log.exception("console action %s failed", label)
+                    msg = f"{type(exc).__name__}: {exc}"
+                post_call(self, self.set_message, f"! {label}: {msg}")
+            else:
+                if then is not None:
+                    post_call(self, then)
+            finally:
+                with self._pending_lock:
+                    self._pending -= 1
+
+        return self._executor.submit(job)
+
+    def action_step(self, name: str) -> None:
+        insp = self.session.inspection
+        if name in ("skip_group", "abort"):
+            question = "Why is this group skipped?" if name == "skip_group" else "Why is the inspection aborted?"
+
+            def answered(reason: str | None) -> None:
+                if reason:
+                    self.submit_action(name.replace("_", " "), getattr(insp, name), reason)
+
+            self.push_screen(ReasonScreen(question), answered)
+            return
+        self.submit_action(name.replace("_", " "), getattr(insp, name))
+
+    def action_estop(self) -> None:
+        """E-stop: sent at once on its own thread (never queued behind another action)."""
+
+        def stop() -> None:
+            try:
+                self.session.inspection.estop("console key")
+            except Exception as exc:  # noqa: BLE001
+                log.exception("e-stop failed")
+                post_call(self, self.set_message, f"! E-STOP FAILED: {exc}: use the hard e-stop button")
+
+        threading.Thread(target=stop, name="console-estop", daemon=True).start()
+        self.set_message("E-STOP sent: the deck stops; acknowledge with F9 when safe")
+
+    def start_inspection(self, vehicle_id: str, vehicle_class: str, operator: str) -> None:
+        self._shown_result_for = None
+        self.submit_action(
+            "start",
+            self.session.inspection.start,
+            vehicle_id,
+            vehicle_class,
+            operator,
+            then=lambda: self.switch_to("deck"),
+        )
+
+    def submit_entries(self, entries: OperatorEntries) -> None:
+        self.submit_action("entries", self.session.inspection.submit_entries, entries, then=self.show_result)
+
+    def action_print_ticket(self) -> None:
+        view = self.session.inspection.snapshot()
+        iid = view.inspection_id
+        if iid is None or self.session.repo is None:
+            self.set_message("! no logged inspection to print")
+            return
+
+        def job() -> None:
+            from station import ticket as tk
+
+            out = tk.reprint(self.session.repo, iid, tk.FileBackend(self.session.ticket_dir or Path("tickets")))
+            text = f"ticket printed: {out.message}" if out.ok else f"! ticket not printed: {out.message}"
+            post_call(self, self.set_message, text)
+
+        self.submit_action("print ticket", job)
+
+    def action_save_record(self) -> None:
+        view = self.session.inspection.snapshot()
+        iid = view.inspection_id
+        if iid is None or self.session.repo is None:
+            self.set_message("! no logged inspection to save")
+            return
+
+        def job() -> None:
+            import json
+
+            rec = self.session.repo.export_recording(iid)
+            folder = self.session.ticket_dir or Path(".")
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"inspection-{iid}.json"
+            path.write_text(json.dumps(rec.to_json_dict(), indent=1), encoding="utf-8")
+            post_call(self, self.set_message, f"recording saved to {path}")
+
+        self.submit_action("save", job)
+
+    def action_new_inspection(self) -> None:
+        self.switch_to("vehicle")
+
+    # --- training (simulated deck) ------------------------------------------------------------
+    def _next_group_index(self) -> int:
+        view = self.session.inspection.snapshot()
+        names = [g.name for g in view.groups]
+        if view.group in names and view.state not in ("weighed", "tilted"):
+            return names.index(view.group)
+        if view.group in names:
+            return names.index(view.group) + 1
+        return 0
+
+    def action_sim_next_group(self) -> None:
+        self.set_message(self.session.drive_to_group(self._next_group_index()))
+
+    def action_sim_forward(self) -> None:
+        self.set_message(self.session.drive_forward())
+
+    def action_sim_stop(self) -> None:
+        self.set_message(self.session.stop_vehicle())
+
+
+def _load_catalogs() -> tuple[Any, Any]:
+    from model.suspensions import default_suspension_catalog
+    from model.tyres import default_tyre_catalog
+
+    return default_tyre_catalog(), default_suspension_catalog()
+
+
+def _tyre_lookup(catalog: Any) -> Callable[[str], Any]:
+    from model.tyres import lookup_tyre
+
+    return lambda code: lookup_tyre(code, catalog)
+
+
+def make_app(
+    config: str | Path | None = None,
+    *,
+    sim: bool | None = None,
+    db: str | None = None,
+    scenario: str | None = None,
+    time_scale: float | None = None,
+    ticket_dir: str | Path | None = None,
+    data_dir: str | Path | None = None,
+    refresh_hz: float = 15.0,
+) -> StationConsole:
+    """Build the station session (devices open) and the console over it; the console closes it on exit."""
+    session = build_session(
+        config, sim=sim, db=db, scenario=scenario, time_scale=time_scale, ticket_dir=ticket_dir, data_dir=data_dir
+    )
+    try:
+        return StationConsole(session, refresh_hz=refresh_hz, owns_session=True)
+    except BaseException:
+        session.close()
+        raise
+
+
+def classes_text(classes: Mapping[str, tuple[float, str]]) -> str:
+    return ", ".join(f"{k} {v[0]:.2f} g" for k, v in classes.items())

@@ -1,0 +1,279 @@
+"""What the console drives: a ``ConsoleSession`` (the station's Inspection, its log, and on the simulated deck
+the training controls). The console only calls these methods; it never opens a bus or a port itself.
+
+``build_session(config_path, sim=..., db=..., scenario=..., time_scale=...)`` wires the station layer for a live
+console: hardware (real or simulated) -> HardwareDeckPort -> Inspection with the SQLite log and the file ticket.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from model.recording import OperatorEntries
+
+log = logging.getLogger(__name__)
+
+
+class SessionError(Exception):
+    """The console cannot start: ``user_message`` says what is wrong and what to do."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.user_message = message
+
+
+class InspectionLike(Protocol):
+    """The part of station.inspection.Inspection the console calls (all return quickly except submit_entries)."""
+
+    def snapshot(self) -> Any: ...
+
+    def start(self, vehicle_id: str, vehicle_class: str, operator: str) -> None: ...
+
+    def weigh(self) -> None: ...
+
+    def tilt(self) -> None: ...
+
+    def lower(self) -> None: ...
+
+    def next_group(self) -> None: ...
+
+    def repeat_tilt(self) -> None: ...
+
+    def confirm_lowering(self) -> None: ...
+
+    def skip_group(self, reason: str) -> None: ...
+
+    def abort(self, reason: str) -> None: ...
+
+    def estop(self, source: str = "console key") -> None: ...
+
+    def acknowledge_fault(self) -> None: ...
+
+    def submit_entries(self, entries: OperatorEntries) -> None: ...
+
+
+@dataclass
+class ConsoleSession:
+    """Everything one console needs. ``sim_deck`` is None on real hardware (no training controls then).
+
+    ``vehicle_classes``: class name -> (threshold in g, its source); ``data_dir``: where the PIN file lives.
+    """
+
+    inspection: InspectionLike
+    station_id: str = "station"
+    station_name: str = ""
+    vehicle_classes: Mapping[str, tuple[float, str]] = field(default_factory=lambda: {"general": (0.35, "")})
+    repo: Any = None  # station.log.repository.LogRepository
+    ticket_dir: Path | None = None
+    data_dir: Path = Path(".")
+    sim_deck: Any = None  # sim.deck.SimDeck
+    mover: Any = None  # station.deck_port.SimVehicleMover
+    scenario: Any = None  # sim.scenarios.Scenario (its truth, for training)
+    calibration: Any = None  # a station-layer calibration service, when the build has one
+    max_angle_rad: float = 7.5 * 0.017453292519943295  # the deck's angle limit (gauge full scale), rad
+    strip_switches: int = 256
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def is_sim(self) -> bool:
+        return self.sim_deck is not None
+
+    def result_dict(self) -> dict[str, Any] | None:
+        """The analysis result as AnalysisResult.to_dict() (None before the analysis ran)."""
+        view = self.inspection.snapshot()
+        r = getattr(view, "result", None)
+        if r is None:
+            r = getattr(self.inspection, "result", None)
+        if r is None:
+            verdict = getattr(view, "verdict", None)
+            if verdict and verdict.lower() == "not assessed":
+                reasons = getattr(self.inspection, "not_assessed", None) or []
+                return {"assessed": False, "verdict": "NOT_ASSESSED", "reason": "; ".join(reasons) or "no verdict"}
+            return None
+        if isinstance(r, Mapping):
+            return dict(r)
+        to_dict = getattr(r, "to_dict", None)
+        return dict(to_dict()) if callable(to_dict) else None
+
+    # --- training (simulated deck only) ------------------------------------------------------
+    def drive_to_group(self, index: int) -> str:
+        """Drive the simulated vehicle until group ``index`` (0 = front) is on the scale; returns what it did."""
+        if self.mover is None:
+            return "no simulated vehicle on this deck"
+        groups = self.mover.groups()
+        if not 0 <= index < len(groups):
+            self.mover.drive_off()
+            return "driving off the deck"
+        self.mover.drive_to_group(index)
+        return f"driving the {groups[index].replace('_', ' ')} onto the scale"
+
+    def drive_forward(self, speed_mps: float = 0.5) -> str:
+        if self.mover is None:
+            return "no simulated vehicle on this deck"
+        self.mover.vehicle.drive(speed_mps)
+        return f"driving forward at {speed_mps:.1f} m/s"
+
+    def stop_vehicle(self) -> str:
+        if self.mover is None:
+            return "no simulated vehicle on this deck"
+        self.mover.vehicle.stop()
+        return "vehicle braking to a stop"
+
+    def inject_fault(self, kind: str, target: str | None = None) -> str:
+        if self.sim_deck is None:
+            return "faults can only be injected on the simulated deck"
+        from sim.faults import fault_from_mapping  # tui may use the sim for training; station does the wiring
+
+        data: dict[str, Any] = {"kind": kind}
+        if target:
+            data["target"] = target
+        f = self.sim_deck.inject(fault_from_mapping(data, "instructor fault"))
+        return f"injected {f.kind.value} on {f.target}"
+
+    def clear_faults(self) -> str:
+        if self.sim_deck is None:
+            return "no simulated deck"
+        self.sim_deck.clear_faults()
+        return "all injected faults cleared"
+
+    def truth(self) -> dict[str, Any] | None:
+        """The scenario's true values (training comparison), or None."""
+        if self.scenario is None:
+            return None
+        t = getattr(self.scenario, "truth", None)
+        return dict(t()) if callable(t) else None
+
+    def close(self) -> None:
+        """Close everything the session opened, last opened first."""
+        while self.closers:
+            fn = self.closers.pop()
+            try:
+                fn()
+            except Exception:  # noqa: BLE001 - closing goes on
+                log.exception("closing the console session")
+
+
+def build_session(
+    config_path: str | Path | None = None,
+    *,
+    sim: bool | None = None,
+    db: str | None = None,
+    scenario: str | None = None,
+    time_scale: float | None = None,
+    ticket_dir: str | Path | None = None,
+    data_dir: str | Path | None = None,
+) -> ConsoleSession:
+    """Build the station for the console (devices open, acquisition running). Raises SessionError."""
+    from station.cli import inspect as headless
+    from station.config import load_station_config
+    from station.deck_port import HardwareDeckPort, SimVehicleMover
+    from station.hardware import build_hardware, build_sim_deck
+    from station.inspection import Inspection, LogSampleSink, RepositoryLog
+    from station.log.repository import LogRepository
+    from station.log.writer import SampleWriter
+
+    try:
+        cfg = load_station_config(config_path)
+    except ValueError as exc:
+        raise SessionError(getattr(exc, "user_message", str(exc))) from None
+    use_sim = sim if sim is not None else cfg.hardware.kind == "sim"
+    if scenario and not use_sim:
+        raise SessionError("a scenario needs the simulated deck: add --sim")
+    scale = time_scale if time_scale is not None else cfg.hardware.time_scale
+    if not scale > 0:
+        raise SessionError(f"time scale must be > 0, got {scale}")
+    closers: list[Callable[[], None]] = []
+    session_scenario = None
+    try:
+        repo = LogRepository.open(db or cfg.log.url)
+        closers.append(repo.close)
+        repo.ensure_station(cfg.station.id, cfg.station.name)
+        writer = SampleWriter(repo.engine)
+        closers.append(writer.close)
+        deck = None
+        if use_sim:
+            deck = build_sim_deck(cfg, time_scale=scale, scenario=scenario)
+            if scenario:
+                session_scenario = getattr(deck, "scenario", None) or _load_scenario(scenario)
+        hw = build_hardware(cfg, sim=use_sim, sim_deck=deck, time_scale=scale)
+        closers.append(hw.close)
+        d = cfg.deck
+        port = HardwareDeckPort(
+            hw,
+            max_angle_rad=d.max_angle_rad,
+            scale_length_m=d.scale_end_x_m - d.scale_start_x_m,
+            tare_high_n=d.pad_tare_high_n,
+            tare_low_n=d.pad_tare_low_n,
+            clock=hw.clock.now_s,
+        )
+        closers.append(port.close)
+        tdir = Path(ticket_dir) if ticket_dir is not None else Path(cfg.ticket.directory)
+        log_store = RepositoryLog(repo, cfg.station.id, str(tdir), software_version=headless._version())
+        log_store.recover_open()
+        insp = Inspection(
+            port,
+            _inspection_config(headless, cfg),
+            sink=LogSampleSink(writer),
+            log_store=log_store,
+            clock=hw.clock.now_s,
+            ticket_writer=log_store.ticket_writer,
+        )
+        insp.open()
+        closers.append(insp.close)
+        mover = None
+        if deck is not None and getattr(deck.world, "vehicle", None) is not None:
+            speed = float(getattr(session_scenario, "approach_speed_mps", 1.0))
+            mover = SimVehicleMover(deck.world.vehicle, (d.scale_start_x_m + d.scale_end_x_m) / 2, speed)
+        return ConsoleSession(
+            inspection=insp,
+            station_id=cfg.station.id,
+            station_name=cfg.station.name,
+            vehicle_classes={k: (v.threshold_g, v.source) for k, v in cfg.thresholds.items()},
+            repo=repo,
+            ticket_dir=tdir,
+            data_dir=Path(data_dir) if data_dir is not None else _data_dir(db or cfg.log.url),
+            sim_deck=deck,
+            mover=mover,
+            scenario=session_scenario,
+            calibration=getattr(insp, "calibration", None),
+            max_angle_rad=d.max_angle_rad,
+            strip_switches=cfg.strip.switches,
+            closers=closers,
+        )
+    except BaseException as exc:
+        for fn in reversed(closers):
+            try:
+                fn()
+            except Exception:  # noqa: BLE001
+                log.exception("closing after a failed start")
+        known = hasattr(exc, "user_message") or isinstance(exc, (ValueError, OSError, RuntimeError))
+        if known and not isinstance(exc, SessionError):
+            raise SessionError(getattr(exc, "user_message", None) or f"{type(exc).__name__}: {exc}") from None
+        raise
+
+
+def _inspection_config(headless: Any, cfg: Any) -> Any:
+    """InspectionConfig from the station config, derived the way `station inspect` does it."""
+    fn = getattr(headless, "inspection_config_from", None) or getattr(headless, "inspection_config", None)
+    if fn is None:
+        raise SessionError("this build's station.cli.inspect has no inspection_config_from(config)")
+    return fn(cfg)
+
+
+def _load_scenario(name: str) -> Any:
+    import importlib
+
+    return importlib.import_module("sim.scenarios").load_scenario(name)
+
+
+def _data_dir(db: str) -> Path:
+    """The folder of the SQLite log file (the PIN file lives beside it); '.' for other databases."""
+    if db.startswith("sqlite:///"):
+        return Path(db[len("sqlite:///") :]).resolve().parent
+    if "://" in db:
+        return Path(".").resolve()
+    return Path(db).resolve().parent

@@ -1,0 +1,227 @@
+"""Small console widgets, drawn with plain ASCII so they read on a Linux text console.
+
+Each widget is a ``Static`` fed by a pure ``render_*`` function of the station's InspectionView (angles rad,
+loads N); the functions are tested on their own. Loads are shown in kN, angles in degrees (the operator's
+units); the names of the inputs keep their SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from rich.text import Text
+from textual.app import RenderResult
+from textual.message import Message
+from textual.widget import Widget
+
+from model.units import DEG
+
+GROUP_SHORT = {"front": "front", "tractor_rear": "tractor", "trailer": "trailer"}
+ACTION_LABELS = {
+    "weigh": "Weigh",
+    "tilt": "Tilt",
+    "lower": "Lower",
+    "next_group": "Next",
+    "repeat_tilt": "Again",
+    "skip_group": "Skip",
+    "abort": "Abort",
+    "acknowledge_fault": "Ack",
+    "confirm_lowering": "Lower-OK",
+}
+
+
+def kn(load_n: float | None) -> str:
+    """A load in N as kN text (5 characters), '-' when unknown."""
+    if load_n is None or not math.isfinite(load_n):
+        return "    -"
+    k = round(load_n / 1000.0, 1)
+    return f"{k if k != 0 else 0.0:5.1f}"  # no "-0.0" for noise around zero
+
+
+def gauge(value: float, full: float, width: int) -> str:
+    """An ASCII bar '[####....]' of ``width`` characters for value/full (clamped to 0..1)."""
+    inner = max(1, width - 2)
+    frac = 0.0 if not (math.isfinite(value) and full > 0) else min(1.0, max(0.0, value / full))
+    n = round(frac * inner)
+    return "[" + "#" * n + "." * (inner - n) + "]"
+
+
+def render_angle(view: Any, max_angle_rad: float, width: int = 24) -> str:
+    """Tilt angle in degrees with a gauge to the deck's limit, and the jack-derived angle."""
+    a = view.angle_rad
+    txt = f"{a / DEG:5.2f} deg" if math.isfinite(a) else "  -  deg"
+    j = view.jack_angle_rad
+    jack = f"{j / DEG:5.2f}" if math.isfinite(j) else "  -  "
+    return f"TILT {txt}\n{gauge(abs(a), max_angle_rad, width)}\njack {jack} deg\nlimit {max_angle_rad / DEG:.1f} deg"
+
+
+def render_loads(view: Any) -> str:
+    """The four cells, high/low sums (kN) and per-group weighed loads."""
+    ld = view.loads
+    lines = [
+        "kN     front  rear   sum",
+        f"high   {kn(ld.high_front_n)} {kn(ld.high_rear_n)} {kn(ld.high_n)}",
+        f"low    {kn(ld.low_front_n)} {kn(ld.low_rear_n)} {kn(ld.low_n)}",
+    ]
+    share = ld.high_share
+    lines.append(f"total  {kn(ld.total_n)} H/sum {share:4.2f}" if math.isfinite(share) else f"total  {kn(0.0)}")
+    for g in view.groups:
+        lines.append(f"{GROUP_SHORT.get(g.name, g.name):7s}{kn(g.load_n)} {g.status[:12]}")
+    return "\n".join(lines)
+
+
+def render_drive(view: Any) -> str:
+    """Drive state, limit switches and each device's health (heartbeat age in ms, error count)."""
+    lim = ("LOWER" if view.lower_limit else "lower") + " " + ("UPPER" if view.upper_limit else "upper")
+    lines = [f"DRIVE {view.drive_state}", f"limits {lim}"]
+    for h in view.health:
+        age = "-" if h.heartbeat_age_s is None else f"{h.heartbeat_age_s * 1000:4.0f}ms"
+        mark = "ok " if h.ok else "BAD"
+        lines.append(f"{mark} {h.name[:7]:7s} {age:>6s} e{h.errors}")
+    if view.lost_samples:
+        lines.append(f"LOST {view.lost_samples} samples")
+    return "\n".join(lines)
+
+
+def render_strip(closed: Iterable[int], switches: int, width: int) -> str:
+    """The strip as ``width`` cells across the deck: '#' where a tyre closes any switch of the cell."""
+    width = max(8, width)
+    per = max(1, math.ceil(switches / width))
+    cells = ["."] * math.ceil(switches / per)
+    for i in closed:
+        if 0 <= i < switches:
+            cells[i // per] = "#"
+    return "|" + "".join(cells) + "|"
+
+
+def render_axles(axles: Sequence[Any], limit: int = 4) -> str:
+    """Decoded axles: tyres, track and dual spacing (m), spacing to the previous axle (m)."""
+    if not axles:
+        return "no axles decoded yet"
+    out = []
+    shown = list(axles)[-limit:]
+    first = len(axles) - len(shown)
+    for k, a in enumerate(shown, start=first + 1):
+        dual = f" dual {a.dual_spacing_m:.3f}" if getattr(a, "dual_spacing_m", None) else ""
+        gap = f" gap {a.spacing_to_previous_m:.2f}" if getattr(a, "spacing_to_previous_m", None) else ""
+        out.append(f"axle {k}: {a.tyres_per_side}/side track {a.track_m:.3f} m{dual}{gap}")
+    return "\n".join(out)
+
+
+def render_actions(view: Any) -> Text:
+    """The e-stop key first (always there), then the step actions with their keys: enabled ones in reverse
+    video, disabled ones dimmed (their reasons are on the line above). The recovery key shows only when usable."""
+    from .keys import ACTION_KEYS, ESTOP_KEY
+
+    t = Text()
+    t.append(f"{ESTOP_KEY.upper()} E-STOP", style="bold white on red")
+    by_name = {a.name: a for a in view.actions}
+    for name, key in ACTION_KEYS.items():
+        a = by_name.get(name)
+        if a is None or (name == "confirm_lowering" and not a.enabled):
+            continue
+        t.append(" ")
+        t.append(f"{key.upper()} {ACTION_LABELS.get(name, name)}", style="bold reverse" if a.enabled else "dim")
+    return t
+
+
+def disabled_reasons(view: Any) -> list[str]:
+    """'Action: reason' for the disabled step actions that matter now (skips 'not possible while ...')."""
+    out = []
+    for a in view.actions:
+        if not a.enabled and a.reason and not a.reason.startswith("not possible while"):
+            out.append(f"{ACTION_LABELS.get(a.name, a.name)}: {a.reason}")
+    return out
+
+
+def render_events(events: Sequence[Any], n: int) -> str:
+    lines = [f"{e.t_s:8.1f} {e.kind[:5]:5s} {e.text}" for e in list(events)[-n:]]
+    return "\n".join(lines) or "(no events yet)"
+
+
+def threshold_bar(interval_g: Sequence[float], threshold_g: float, limit_g: float, width: int = 60) -> str:
+    """Threshold (*) with its interval (=) against the limit (|) on a 0.2..0.8 g axis, ASCII, two lines."""
+    lo_axis, hi_axis = 0.2, 0.8
+    vals = [v for v in (*interval_g, threshold_g, limit_g) if math.isfinite(v)]
+    if vals:
+        lo_axis = min(lo_axis, math.floor(min(vals) * 10) / 10)
+        hi_axis = max(hi_axis, math.ceil(max(vals) * 10) / 10)
+    cells = [" "] * width
+
+    def pos(g: float) -> int:
+        return min(width - 1, max(0, round((g - lo_axis) / (hi_axis - lo_axis) * (width - 1))))
+
+    lo, hi = interval_g[0], interval_g[1]
+    if math.isfinite(lo) and math.isfinite(hi):
+        for i in range(pos(lo), pos(hi) + 1):
+            cells[i] = "="
+    if math.isfinite(threshold_g):
+        cells[pos(threshold_g)] = "*"
+    if math.isfinite(limit_g):
+        cells[pos(limit_g)] = "|"
+    axis = f"{lo_axis:.1f} g".ljust(width - 6) + f"{hi_axis:.1f} g"
+    return "[" + "".join(cells) + "]\n " + axis
+
+
+BIG_FONT: dict[str, tuple[str, ...]] = {
+    "P": ("### ", "#  #", "### ", "#   ", "#   "),
+    "A": (" ## ", "#  #", "####", "#  #", "#  #"),
+    "S": (" ###", "#   ", " ## ", "   #", "### "),
+    "F": ("####", "#   ", "### ", "#   ", "#   "),
+    "I": ("###", " # ", " # ", " # ", "###"),
+    "L": ("#   ", "#   ", "#   ", "#   ", "####"),
+    "R": ("### ", "#  #", "### ", "# # ", "#  #"),
+    "E": ("####", "#   ", "### ", "#   ", "####"),
+}
+
+
+def big_verdict(verdict: str) -> str:
+    """PASS, FAIL or REFER in five-row ASCII letters; anything else (NOT ASSESSED) in plain capitals."""
+    word = verdict.upper()
+    if word not in ("PASS", "FAIL", "REFER"):
+        return word.replace("_", " ")
+    return "\n".join("  ".join(BIG_FONT[c][row] for c in word).rstrip() for row in range(5))
+
+
+class Panel(Widget):
+    """A text panel (bordered by CSS) with a title. ``show(text)`` repaints it only when the text changed and
+    never asks for a new layout (the sizes are fixed by the stylesheet), which keeps a 15 Hz refresh cheap."""
+
+    def __init__(self, title: str = "", *, id: str | None = None, classes: str | None = None) -> None:
+        super().__init__(id=id, classes=classes)
+        self.border_title = title or None
+        self._content: str | Text = ""
+        self._last: object = None
+
+    def render(self) -> RenderResult:
+        return self._content
+
+    def show(self, content: str | Text) -> None:
+        key = content.plain if isinstance(content, Text) else content
+        if key != self._last:
+            self._last = key
+            self._content = content
+            self.refresh()
+
+    @property
+    def text(self) -> str:
+        """The plain text shown now."""
+        c = self._content
+        return c.plain if isinstance(c, Text) else c
+
+
+class RunLater(Message):
+    """A call for the UI thread, posted from a worker thread (post_message is thread-safe and, unlike
+    call_from_thread, never waits: a worker finishing while the app shuts down cannot deadlock it)."""
+
+    def __init__(self, fn: Any, *args: Any) -> None:
+        super().__init__()
+        self.fn = fn
+        self.args = args
+
+
+def post_call(app: Any, fn: Any, *args: Any) -> None:
+    """Run ``fn(*args)`` on the app's thread soon; dropped quietly once the app has closed."""
+    app.post_message(RunLater(fn, *args))
