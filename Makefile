@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 run: venv
-	$(VENV)/bin/station solve config/vehicles/test1.toml
+	$(VENV)/bin/station console --sim --db station-log.sqlite
 
 lint: venv
 	$(VENV)/bin/ruff check .

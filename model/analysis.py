@@ -548,7 +548,8 @@ def analyse(
                 track_m=c.track_m,
                 rigid_body_ok=c.best.rigid_body_ok,
                 rigid_body_reason=c.best.rigid_body_reason,
-                model_z_m=(inv.zs3 if gname == "trailer" else vehicle.ZS2) if inv is not None else None,
+                # only the trailer sprung-mass height is inferred; the tractor's ZS2 is an estimate, not a measurement
+                model_z_m=inv.zs3 if inv is not None and gname == "trailer" else None,
                 model_slope=float(final_slopes[k]),
                 analysis=c,
             )
@@ -607,7 +608,15 @@ def analyse(
         tornado.append(TornadoItem(name, _describe(name, desc), prec, eff))
     tornado.sort(key=lambda t: (not math.isfinite(t.effect_g), -t.effect_g if math.isfinite(t.effect_g) else 0.0))
     worst = sum(t.effect_g for t in tornado if math.isfinite(t.effect_g))
-    verdict = verdict_for(interval, limit.limit_g, opts.policy) if mc.size >= 20 else "REFER"
+    unsolved = len(draws) - mc.size
+    if unsolved:
+        notes.append(f"{unsolved} of {len(draws)} Monte Carlo draws had no static solution and are left out")
+    unsolved_t = [t.parameter for t in tornado if not math.isfinite(t.effect_g)]
+    if unsolved_t:
+        notes.append("no static solution at the +/- precision of " + ", ".join(unsolved_t))
+    # an interval that leaves out more than 5% of the draws is not a 95% interval: refer instead of deciding
+    trusted = mc.size >= 20 and unsolved <= 0.05 * len(draws)
+    verdict = verdict_for(interval, limit.limit_g, opts.policy) if trusted else "REFER"
     # what would pass: highest ZS3 whose lower bound (same interval width below) reaches the limit
     margin_below = threshold - interval[0]
     need = limit.limit_g + margin_below

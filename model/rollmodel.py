@@ -607,7 +607,7 @@ def newton(
     z: Array,
     unknowns: Index,
     tol: float = 1e-11,
-    max_iter: int = 16,  # quadratic convergence takes < 8; the rest only cycle on a kink and are retried smaller
+    max_iter: int = 40,
 ) -> tuple[Array, Index]:
     """Solve grad Pi = 0 for the columns `unknowns` of z (the others are prescribed), from the guess z.
 

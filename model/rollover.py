@@ -453,14 +453,22 @@ def first_lift_many(
     if isinstance(vehicles, rm.ModelArrays):
         return BatchLift(ay_g=ay, axle=np.where(converged, axle, 0), trailer_roll_rad=roll, converged=converged)
     # an unconverged lift, or one above the fully coupled rigid vehicle's (compliance only lowers it), is not a
-    # solution: these few vehicles are solved again one at a time, and stay NaN if that fails too
+    # solution: these few vehicles are solved again one at a time along the path, finer if needed. A path whose
+    # lateral acceleration peaks before any wheel lifts (a snap-through, e.g. the fifth wheel separating) has its
+    # threshold at that peak: no higher acceleration is statically possible.
     bound = np.array([coupled_rigid_threshold(v) for v in vehicles])
-    for i in np.flatnonzero(bracketed & ~(ay <= 1.02 * bound)):
+    for i in np.flatnonzero(~converged | ~(ay <= 1.02 * bound)):
         ay[i], roll[i], axle[i], converged[i] = math.nan, math.nan, 0, False
-        try:
-            lift = solve_exact(vehicles[int(i)]).first_wheel_lift
-        except SolverError:
-            continue
-        if lift is not None and lift.ay_g <= 1.02 * bound[i]:
-            ay[i], roll[i], axle[i], converged[i] = lift.ay_g, lift.trailer_roll_rad, lift.axle, True
+        for step in (DEFAULT_STEP_DEG, DEFAULT_STEP_DEG / 5):
+            try:
+                res = solve_exact(vehicles[int(i)], step)
+            except SolverError:
+                continue
+            lift = res.first_wheel_lift
+            a = lift.ay_g if lift is not None and lift.ay_g <= res.max_ay_g + 1e-9 else res.max_ay_g
+            if a <= 1.02 * bound[i]:
+                ay[i], converged[i] = a, True
+                roll[i] = lift.trailer_roll_rad if lift is not None else res.max_ay_trailer_roll_rad
+                axle[i] = lift.axle if lift is not None else 0
+            break
     return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=converged)

@@ -196,12 +196,12 @@ def render_text(data: TicketData, width: int = WIDTH) -> str:
     wp: list[str] = []
     if data.would_pass_cg_m is not None:
         wp.append(f"trailer CG height at most {_m(data.would_pass_cg_m)} m")
-    if data.would_pass_lower_by_m is not None:
+    if data.would_pass_lower_by_m is not None and data.would_pass_lower_by_m > 0.005:
         wp.append(f"i.e. the load lowered by {_m(data.would_pass_lower_by_m)} m")
     if data.would_pass_note:
         wp.append(data.would_pass_note)
     if wp:
-        out += _field("Would pass", ", ".join(wp), width)
+        out += _field("Margin" if verdict is Outcome.PASS else "Would pass", ", ".join(wp), width)
     out.append(rule)
     seal = data.seal_hash[:SEAL_PREFIX_LEN] if data.seal_hash else SEAL_PLACEHOLDER
     out += _field("Seal", f"sha256 {seal}   (check it against the log: station verify-log)", width)

@@ -85,7 +85,8 @@ def test_rigid_height_counts_the_compliance_twice_the_model_consistent_does_not(
     lo, hi = r.interval_g
     assert lo < r.threshold_g < hi
     assert r.worst_case_g[0] < lo and hi < r.worst_case_g[1]  # the report's worst-case sum is wider
-    assert r.tornado[0].effect_g >= r.tornado[-1].effect_g
+    effects = [t.effect_g for t in r.tornado if math.isfinite(t.effect_g)]
+    assert effects == sorted(effects, reverse=True) and len(effects) >= len(r.tornado) - 2  # largest first
 
 
 @pytest.mark.timeout(900)

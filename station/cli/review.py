@@ -28,7 +28,7 @@ def _db_parent() -> argparse.ArgumentParser:
         "--db",
         metavar="URL_OR_PATH",
         default=None,
-        help="station log: a file path or an SQLAlchemy URL (default: $STATION_DB or ./station.db)",
+        help="station log: a file path or an SQLAlchemy URL (default: $STATION_DB or ./station-log.sqlite)",
     )
     return p
 

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--db",
         metavar="URL_OR_PATH",
         default=None,
-        help="station log: a file path or an SQLAlchemy URL (default: $STATION_DB or ./station.db)",
+        help="station log: a file path or an SQLAlchemy URL (default: $STATION_DB or ./station-log.sqlite)",
     )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 

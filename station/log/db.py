@@ -21,7 +21,7 @@ from station.errors import StationError
 
 log = logging.getLogger(__name__)
 
-DEFAULT_DB_PATH = Path("station.db")
+DEFAULT_DB_PATH = Path("station-log.sqlite")  # the default [log] url of config/station.toml
 DB_ENV = "STATION_DB"  # overrides the default path or URL
 BUSY_TIMEOUT_MS = 5000
 
@@ -39,7 +39,7 @@ def default_url() -> str:
 
 
 def resolve_url(url_or_path: str | os.PathLike[str] | None) -> str:
-    """An SQLAlchemy URL from a URL or a file path (None: $STATION_DB or ./station.db)."""
+    """An SQLAlchemy URL from a URL or a file path (None: $STATION_DB or ./station-log.sqlite)."""
     s = os.fspath(url_or_path) if url_or_path is not None else default_url()
     if "://" in s:
         return s
