@@ -15,10 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from model.analysis import AnalysisOptions
 from station.config import DEFAULT_PATH
 from station.log.repository import LogRepository
 from tui.app import StationConsole
 from tui.session import ConsoleSession, build_session
+from tui.widgets import Panel
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -67,6 +69,9 @@ def live(tmp_path: Path) -> Iterator[ConsoleSession]:
         time_scale=TIME_SCALE,
         ticket_dir=tmp_path / "tickets",
         data_dir=tmp_path,
+        # the console's flow is under test, not the interval's precision (tests/test_analysis.py): 100 Monte
+        # Carlo draws instead of 600 cut the analysis (in its own process) from ~30 to ~11 CPU seconds
+        analysis_options=AnalysisOptions(mc_samples=100),
     )
     try:
         yield s
@@ -195,9 +200,12 @@ async def test_estop_key_during_a_tilt_ends_in_the_safe_state(live: ConsoleSessi
         assert v.drive_state in ("quick stop", "disabled")
         # the deck stays where it stopped: no further rise
         a0 = v.angle_rad
-        assert live.sim_deck is not None
-        live.sim_deck.wait_data_time(1.0)
+        sim = live.sim_deck
+        assert sim is not None
+        t_end = sim.clock.now_s() + 1.0  # one second of data time, waited without blocking the screen
+        await wait_for(pilot, lambda: sim.clock.now_s() >= t_end, "1 s of data time after the trip")
         assert live.inspection.snapshot().angle_rad <= a0 + 0.1 * 3.14159 / 180
-        assert abs(live.sim_deck.truth().jack_velocity_m_s) < 1e-4
-        deck = app.screen
-        assert "FAULT" in deck.query_one("#deck-instruction").text  # type: ignore[attr-defined]
+        assert abs(sim.truth().jack_velocity_m_s) < 1e-4
+        panel = app.screen.query_one("#deck-instruction", Panel)
+        await wait_for(pilot, lambda: panel.text.startswith("FAULT"), "the fault on the deck screen", 5.0)
+        assert "stop" in panel.text.lower()

@@ -34,6 +34,11 @@ async def settle(pilot: Any, pred: Any = None, timeout_s: float = 5.0) -> None:
     await pilot.pause()
 
 
+def on_screen(app: Any, name: str) -> bool:
+    """The app shows screen ``name`` and it is composed (its fields can be queried)."""
+    return bool(app.screen.name == name and app.screen.is_mounted)
+
+
 # --- pure renderers ---------------------------------------------------------------------------
 def test_gauge_and_strip_are_ascii_and_scale() -> None:
     assert gauge(3.0, 6.0, 12) == "[#####.....]"
@@ -181,7 +186,7 @@ async def test_e_stop_works_from_a_text_field() -> None:
     app = StationConsole(s, live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("v")
-        await settle(pilot, lambda: app.screen.name == "vehicle")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
         await pilot.press("x", "f12")
         await settle(pilot, lambda: bool(s.inspection.calls))  # type: ignore[attr-defined]
         assert s.inspection.calls == [("estop", "console key")]  # type: ignore[attr-defined]
@@ -192,7 +197,7 @@ async def test_identification_refuses_a_missing_operator_beside_the_field() -> N
     app = StationConsole(s, live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("v")
-        await settle(pilot, lambda: app.screen.name == "vehicle")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
         await pilot.press(*"XYZ 987", "ctrl+s")
         await settle(pilot)
         why = app.screen.query_one("#operator-why")
@@ -209,7 +214,7 @@ async def test_entries_bad_tyre_and_missing_entry_are_refused_beside_the_field()
     app = StationConsole(s, live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("v")
-        await settle(pilot, lambda: app.screen.name == "vehicle")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
         screen: Any = app.screen
         screen.query_one("#tyre_front").focus()
         await pilot.press(*"11R22.5", "tab", *"12Q99", "tab", *"11R22.5", "ctrl+s")
@@ -228,7 +233,7 @@ async def test_valid_entries_are_submitted_and_the_result_shown() -> None:
     app = StationConsole(s, live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("v")
-        await settle(pilot, lambda: app.screen.name == "vehicle")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
         screen: Any = app.screen
         for fid, value in (("tyre_front", "11R22.5"), ("tyre_tractor_rear", "11R22.5"), ("tyre_trailer", "11R22.5")):
             screen.query_one(f"#{fid}").focus()
@@ -254,7 +259,7 @@ async def test_help_lists_the_keys_of_the_current_screen() -> None:
         text = str(app.screen.query_one("#help-text").render())
         assert "Keys: Deck" in text and "F3" in text and "F12" in text
         await pilot.press("escape", "v")
-        await settle(pilot, lambda: app.screen.name == "vehicle")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
         await pilot.press("f1")
         await settle(pilot, lambda: app.screen.__class__.__name__ == "HelpScreen")
         assert "ctrl+s" in str(app.screen.query_one("#help-text").render())
@@ -287,7 +292,7 @@ async def test_calibration_needs_the_pin_and_logs_each_calibration(tmp_path: Pat
         app = StationConsole(s, live=False)
         async with app.run_test(size=SIZE) as pilot:
             await pilot.press("c")
-            await settle(pilot, lambda: app.screen.name == "calibration")
+            await settle(pilot, lambda: on_screen(app, "calibration"))
             screen: Any = app.screen
             await pilot.press("ctrl+o")
             await settle(pilot)
@@ -316,7 +321,7 @@ async def test_calibration_without_a_station_service_says_so(tmp_path: Path) -> 
     app = StationConsole(fake_session(tmp=tmp_path), live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("c")
-        await settle(pilot, lambda: app.screen.name == "calibration")
+        await settle(pilot, lambda: on_screen(app, "calibration"))
         screen: Any = app.screen
         screen.query_one("#cal-name").focus()
         await pilot.press(*"sue", "tab", *"2468", "enter", "ctrl+o")
@@ -366,7 +371,7 @@ async def test_review_finds_a_logged_inspection_and_reprints_it(tmp_path: Path) 
         app = StationConsole(s, live=False)
         async with app.run_test(size=SIZE) as pilot:
             await pilot.press("l")
-            await settle(pilot, lambda: app.screen.name == "review")
+            await settle(pilot, lambda: on_screen(app, "review"))
             screen: Any = app.screen
             await settle(pilot, lambda: screen.query_one("#review-table").row_count == 2)
             screen.query_one("#f-plate").focus()

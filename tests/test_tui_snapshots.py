@@ -8,6 +8,8 @@ from dataclasses import replace
 from datetime import datetime
 from typing import Any
 
+from textual.widgets import Input
+
 from station.log.repository import EventInfo, GroupInfo, InspectionDetail, InspectionSummary, ResultInfo
 from tests.test_tui_fakes import RESULT, fake_session, ready_view
 from tui.app import StationConsole
@@ -54,6 +56,8 @@ class FrozenLog:
 
 async def _settle(pilot: Any) -> None:
     await pilot.app.workers.wait_for_complete()
+    for field in pilot.app.screen.query(Input):  # a blinking cursor is on or off at the moment of the snapshot
+        field.cursor_blink = False
     await pilot.pause()
     await pilot.pause()
 
@@ -67,7 +71,8 @@ def test_vehicle_screen_with_an_error_beside_a_field(snap_compare: Any) -> None:
     app = StationConsole(fake_session(replace(ready_view(), state="entries", step="Entries")), live=False)
 
     async def run_before(pilot: Any) -> None:
-        while app.screen.name != "vehicle":  # the console goes to the entries by itself
+        # the console goes to the entries by itself; wait until that screen is composed
+        while app.screen.name != "vehicle" or not app.screen.query("#tyre_front"):
             await pilot.pause(0.01)
         app.screen.query_one("#tyre_front").focus()
         await pilot.press(*"11R22.5", "tab", *"12Q99", "ctrl+s")

@@ -144,10 +144,15 @@ class StationConsole(App[None]):
         if self.message and time.monotonic() - self._message_t > MESSAGE_HOLD_S:
             self.message = ""
         screen = self.screen
-        if isinstance(screen, DeckScreen):
-            screen.show(view, self.session.station_name or self.session.station_id, self.message)
-        elif isinstance(screen, TrainingScreen):
-            screen.show(view)
+        try:
+            if not screen.is_mounted:  # switched to, not composed yet: the next refresh draws it
+                pass
+            elif isinstance(screen, DeckScreen):
+                screen.show(view, self.session.station_name or self.session.station_id, self.message)
+            elif isinstance(screen, TrainingScreen):
+                screen.show(view)
+        except Exception:  # noqa: BLE001 - a drawing error must never end the console (the deck keeps running)
+            log.exception("refreshing the %s screen failed", screen.name)
         if view.state != self._last_state:
             self._on_state(view)
             self._last_state = view.state

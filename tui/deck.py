@@ -30,7 +30,9 @@ def status_line(view: Any, station: str) -> str:
     """The top line: station, step, state, vehicle and inspection id."""
     vid = view.vehicle_id or "-"
     iid = f"#{view.inspection_id}" if view.inspection_id is not None else ""
-    return f"{station[:22]} | {view.step} ({view.state}) | vehicle {vid} {iid}"
+    if len(station) > 22:  # cut at a word, never inside "(...)"
+        station = station[:22].rsplit(" ", 1)[0].split("(")[0].rstrip()
+    return f"{station} | {view.step} ({view.state}) | vehicle {vid} {iid}"
 
 
 class DeckScreen(Screen[None]):
@@ -81,5 +83,7 @@ class DeckScreen(Screen[None]):
         self.query_one("#deck-events", Panel).show(render_events(view.events, 3))
         reasons = disabled_reasons(view)
         line = message or ("disabled: " + reasons[0] if reasons else "")
+        if not line and getattr(getattr(self.app, "session", None), "is_sim", False):
+            line = "simulated deck: g next group onto the scale, f forward, s stop; F1 help"
         self.query_one("#deck-reasons", Panel).show(line[:200])
         self.query_one("#deck-actions", Panel).show(render_actions(view))

@@ -8,7 +8,11 @@ console: hardware (real or simulated) -> HardwareDeckPort -> Inspection with the
 from __future__ import annotations
 
 import logging
+import threading
+import traceback
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -24,6 +28,115 @@ class SessionError(Exception):
     def __init__(self, message: str):
         super().__init__(message)
         self.user_message = message
+
+
+class AnalysisProcessError(Exception):
+    """The analysis raised in its process: ``user_message`` (when it had one) is what the operator reads."""
+
+    def __init__(self, message: str, user_message: str | None = None, detail: str = ""):
+        super().__init__(message)
+        if user_message is not None:
+            self.user_message = user_message
+        self.detail = detail
+
+
+def _analyse_in_worker(recording: Any, options: Any) -> tuple[str, Any, Any]:
+    """In the analysis process: ``("ok", result, None)`` or ``("error", message, (user_message, traceback))``.
+
+    Errors travel as text: an exception class with its own ``__init__`` need not survive pickling."""
+    try:
+        from model.analysis import analyse
+    except ModuleNotFoundError as exc:
+        if exc.name and exc.name.startswith("model.analysis"):
+            msg = "the analysis (model.analysis) is not installed in this build: the measurements are kept"
+            return "error", msg, (msg, "")
+        raise
+    try:
+        return "ok", analyse(recording, options=options), None
+    except Exception as exc:  # noqa: BLE001 - sent back to the station, which ends "not assessed"
+        return "error", f"{type(exc).__name__}: {exc}", (getattr(exc, "user_message", None), traceback.format_exc())
+
+
+def _warm_up() -> bool:
+    """Import the analysis in the worker while the operator is still measuring (numpy, the model)."""
+    import model.analysis  # noqa: F401
+
+    return True
+
+
+class AnalysisProcess:
+    """``model.analysis.analyse`` in a separate process, for ``Inspection(analyse=...)``.
+
+    The analysis is pure Python and numpy for several seconds; in a thread it would share the interpreter lock
+    with the acquisition, the drivers and (on the simulated deck) the physics, and each would slow the others
+    many times over. One spawned worker (never forked: this process has many threads) is started and warmed up
+    when the session opens, so the first inspection does not wait for the imports. A worker that dies is
+    replaced once; ``close()`` stops it, even in the middle of an analysis.
+    """
+
+    def __init__(self, options: Any = None) -> None:
+        self.options = options
+        self._lock = threading.Lock()
+        self._pool: ProcessPoolExecutor | None = None
+        self._closed = False
+
+    def start(self) -> Future[bool]:
+        return self._executor().submit(_warm_up)
+
+    def _executor(self) -> ProcessPoolExecutor:
+        import multiprocessing
+
+        with self._lock:
+            if self._closed:
+                raise AnalysisProcessError("the console is closing", "the console is closing: no analysis")
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            return self._pool
+
+    def _drop(self, pool: ProcessPoolExecutor) -> None:
+        with self._lock:
+            if self._pool is pool:
+                self._pool = None
+        _stop_pool(pool)
+
+    def __call__(self, recording: Any) -> Any:
+        for attempt in (1, 2):
+            pool = self._executor()
+            try:
+                status, value, extra = pool.submit(_analyse_in_worker, recording, self.options).result()
+            except BrokenProcessPool:
+                self._drop(pool)
+                if attempt == 2 or self._closed:
+                    raise AnalysisProcessError(
+                        "analysis process died", "the analysis process stopped unexpectedly: the measurements are kept"
+                    ) from None
+                log.warning("the analysis process died: starting a new one")
+                continue
+            if status == "ok":
+                return value
+            user_message, detail = extra
+            if user_message is None:
+                log.error("analysis failed in its process: %s\n%s", value, detail)
+            raise AnalysisProcessError(value, user_message, detail)
+        raise AssertionError("unreachable")
+
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            _stop_pool(pool)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Shut the pool down without waiting for a running analysis: its worker is terminated."""
+    procs = list(getattr(pool, "_processes", {}).values())  # no public way to stop a busy worker
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(2.0)
 
 
 class InspectionLike(Protocol):
@@ -166,8 +279,13 @@ def build_session(
     time_scale: float | None = None,
     ticket_dir: str | Path | None = None,
     data_dir: str | Path | None = None,
+    analyse: Callable[[Any], Any] | None = None,
+    analysis_options: Any = None,
 ) -> ConsoleSession:
-    """Build the station for the console (devices open, acquisition running). Raises SessionError."""
+    """Build the station for the console (devices open, acquisition running). Raises SessionError.
+
+    The analysis runs in its own process (``AnalysisProcess``, with ``analysis_options``: a
+    model.analysis.AnalysisOptions, None for the defaults) unless ``analyse`` is given (tests)."""
     from station.cli import inspect as headless
     from station.config import load_station_config
     from station.deck_port import HardwareDeckPort, SimVehicleMover
@@ -214,6 +332,11 @@ def build_session(
         tdir = Path(ticket_dir) if ticket_dir is not None else Path(cfg.ticket.directory)
         log_store = RepositoryLog(repo, cfg.station.id, str(tdir), software_version=headless._version())
         log_store.recover_open()
+        if analyse is None:
+            runner = AnalysisProcess(analysis_options)
+            closers.append(runner.close)
+            runner.start()
+            analyse = runner
         insp = Inspection(
             port,
             _inspection_config(headless, cfg),
@@ -221,6 +344,7 @@ def build_session(
             log_store=log_store,
             clock=hw.clock.now_s,
             ticket_writer=log_store.ticket_writer,
+            analyse=analyse,
         )
         insp.open()
         closers.append(insp.close)

@@ -216,7 +216,7 @@ class VehicleScreen(Screen[None]):
     def _row(self, spec: FieldSpec) -> ComposeResult:
         why = spec.why
         if spec.id == "vehicle_class":
-            why = "limit " + " ".join(f"{k[:8]} {v[0]:.2f}g" for k, v in self.vehicle_classes.items())
+            why = "limit: " + ", ".join(f"{k} {v[0]:.2f} g" for k, v in self.vehicle_classes.items())
         with Horizontal(classes="field-row"):
             yield Label(spec.label, classes="field-label")
             if spec.id.startswith("susp_"):

@@ -66,7 +66,9 @@ def render_loads(view: Any) -> str:
         f"low    {kn(ld.low_front_n)} {kn(ld.low_rear_n)} {kn(ld.low_n)}",
     ]
     share = ld.high_share
-    lines.append(f"total  {kn(ld.total_n)} H/sum {share:4.2f}" if math.isfinite(share) else f"total  {kn(0.0)}")
+    # the high-side share means nothing on an empty scale (noise over noise): shown from 1 kN on the cells
+    known = math.isfinite(share) and math.isfinite(ld.total_n) and abs(ld.total_n) >= 1000.0
+    lines.append(f"total  {kn(ld.total_n)} H/sum {share:4.2f}" if known else f"total  {kn(ld.total_n)}")
     for g in view.groups:
         lines.append(f"{GROUP_SHORT.get(g.name, g.name):7s}{kn(g.load_n)} {g.status[:12]}")
     return "\n".join(lines)
@@ -77,12 +79,27 @@ def render_drive(view: Any) -> str:
     lim = ("LOWER" if view.lower_limit else "lower") + " " + ("UPPER" if view.upper_limit else "upper")
     lines = [f"DRIVE {view.drive_state}", f"limits {lim}"]
     for h in view.health:
-        age = "-" if h.heartbeat_age_s is None else f"{h.heartbeat_age_s * 1000:4.0f}ms"
         mark = "ok " if h.ok else "BAD"
-        lines.append(f"{mark} {h.name[:7]:7s} {age:>6s} e{h.errors}")
+        lines.append(f"{mark} {h.name[:7]:7s} {age_text(h.heartbeat_age_s):>5s} e{count_text(h.errors)}")
     if view.lost_samples:
         lines.append(f"LOST {view.lost_samples} samples")
     return "\n".join(lines)
+
+
+def age_text(age_s: float | None) -> str:
+    """A heartbeat age in at most 5 characters: '40ms', '2.5s', '99s+', '-' when never seen."""
+    if age_s is None or not math.isfinite(age_s):
+        return "-"
+    if age_s < 1.0:
+        return f"{age_s * 1000:.0f}ms"
+    return f"{age_s:.1f}s" if age_s < 10 else (f"{age_s:.0f}s" if age_s < 100 else "99s+")
+
+
+def count_text(n: int) -> str:
+    """An error count in at most 4 characters (the drive panel is 22 wide): 7, 999, 12k, 1M+."""
+    if n < 1000:
+        return str(n)
+    return f"{n // 1000}k" if n < 1_000_000 else "1M+"
 
 
 def render_strip(closed: Iterable[int], switches: int, width: int) -> str:
