@@ -109,6 +109,7 @@ class StripDevice:
         self.headers_sent = 0
         self._image = bytearray(self._n_bytes)
         self._cache: dict[tuple[int, int], int] = {}
+        self._scanned: set[int] | None = None  # the closed switches of the last full scan
         self.node.add_write_callback(self._on_write)
 
     # ---- fault hooks ---------------------------------------------------------------------------------------
@@ -152,6 +153,7 @@ class StripDevice:
 
     def _on_write(self, **kwargs: Any) -> None:
         self._cache.clear()
+        self._scanned = None
 
     @property
     def nmt_state(self) -> int:
@@ -183,6 +185,10 @@ class StripDevice:
                 closed.add(k)
             else:
                 closed.discard(k)
+        if closed == self._scanned:  # nothing moved and no SDO write since: the image stands (1 kHz scans)
+            self.scans += 1
+            return
+        self._scanned = closed
         image = closed_to_image(closed, self._n_bytes)
         for b in range(self._n_bytes):
             image[b] ^= self._u(0x6002, b + 1)  # polarity
