@@ -82,7 +82,8 @@ def render_detail(d: Any) -> str:
         if g.zero_high_n is not None and g.zero_low_n is not None:
             load = f"{(g.zero_high_n + g.zero_low_n) / 1000:.1f} kN"
         skip = f" skipped: {g.skipped_reason}" if g.skipped_reason else ""
-        lines.append(f"  {g.name:13s} {len(g.axles)} axles {load:>10s} {g.sample_count} samples{skip}")
+        axles = f"{len(g.axles)} axle" + ("" if len(g.axles) == 1 else "s")
+        lines.append(f"  {g.name:13s} {axles:7s} {load:>10s} {g.sample_count} samples{skip}")
     if d.results:
         a = d.results[-1].analysis
         th = a.get("threshold_g")

@@ -32,6 +32,9 @@ ACTION_LABELS = {
 }
 
 
+_KIND_TAG = {"operator": "op", "transition": "step", "info": "info", "trip": "TRIP"}
+
+
 def kn(load_n: float | None) -> str:
     """A load in N as kN text (5 characters), '-' when unknown."""
     if load_n is None or not math.isfinite(load_n):
@@ -154,7 +157,8 @@ def disabled_reasons(view: Any) -> list[str]:
 
 
 def render_events(events: Sequence[Any], n: int) -> str:
-    lines = [f"{e.t_s:8.1f} {e.kind[:5]:5s} {e.text}" for e in list(events)[-n:]]
+    # the text says what happened; the kind is only a tag: operator and transition lines already say so
+    lines = [f"{e.t_s:8.1f} {_KIND_TAG.get(e.kind, e.kind[:4]):4s} {e.text}" for e in list(events)[-n:]]
     return "\n".join(lines) or "(no events yet)"
 
 
