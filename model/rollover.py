@@ -24,6 +24,7 @@ from .vehicle import Vehicle
 AXLE_NAMES = ("front", "tractor rear", "trailer")
 DEFAULT_STEP_DEG = 0.25
 MAX_TRAILER_ROLL_DEG = 20.0
+MARCH_NEWTON_ITER = 12
 EVENT_XTOL_RAD = 1e-7  # ~6e-6 deg of trailer roll: far below 1e-4 g
 
 
@@ -385,6 +386,8 @@ def first_lift_many(
     z_prev = z.copy()
     h = np.full(n, step)
     p3_max = max_trailer_roll_deg * DEG
+    ay_max = z[:, rm.IDX_A].copy()  # largest acceleration along each path so far
+    lost = np.zeros(n, dtype=bool)  # no equilibrium beyond the current roll before any lift: instability
     for _ in range(8 * int(math.ceil(max_trailer_roll_deg / step_deg))):
         if not active.any():
             break
@@ -393,13 +396,20 @@ def first_lift_many(
         ratio = h[idx] / np.maximum(z[idx, rm.IDX_P3] - z_prev[idx, rm.IDX_P3], 1e-12)
         guess = z[idx] + (z[idx] - z_prev[idx]) * np.where(z[idx, rm.IDX_P3] > 0, ratio, 0.0)[:, None]
         guess[:, rm.IDX_P3] = z[idx, rm.IDX_P3] + h[idx]
-        zn, okn = rm.newton(Pa, guess, rm.PATH_UNKNOWNS)
+        # a few iterations per step (quadratic convergence needs < 8): a vehicle cycling on a kink of the
+        # piecewise laws is retried at a smaller step rather than iterated on; at the smallest step it gets
+        # the full iteration count before its path is declared ended
+        zn, okn = rm.newton(Pa, guess, rm.PATH_UNKNOWNS, max_iter=MARCH_NEWTON_ITER)
+        last = np.flatnonzero(~okn & (h[idx] <= step / 64))
+        if last.size:
+            zl, okl = rm.newton(rm.subset(Pa, last), guess[last], rm.PATH_UNKNOWNS)
+            zn[last], okn[last] = zl, okl
         mn = rm.lift_margins(Pa, zn).min(axis=1)
         # a failed step is retried at half the step (a kink of the piecewise laws), down to step/64
         retry = ~okn & (h[idx] > step / 64)
         h[idx[retry]] /= 2
         gave_up = ~okn & ~retry
-        failed[idx[gave_up]] = True
+        lost[idx[gave_up]] = True
         active[idx[gave_up]] = False
         cross = okn & (mn <= 0)
         ci = idx[cross]
@@ -411,6 +421,7 @@ def first_lift_many(
         gi = idx[go]
         z_prev[gi] = z[gi]
         z[gi], m[gi] = zn[go], mn[go]
+        ay_max[gi] = np.maximum(ay_max[gi], zn[go, rm.IDX_A])
         h[gi] = step
         active[gi[z[gi, rm.IDX_P3] >= p3_max]] = False
     # Illinois iteration on the trailer roll within each bracket
@@ -450,6 +461,9 @@ def first_lift_many(
         axle[bi] = np.argmin(rm.lift_margins(Pb, best), axis=1) + 1
     converged = bracketed & ~failed
     ay[~converged] = math.nan
+    # as solve_exact: a path that ends before any wheel lifts has its threshold at its largest acceleration
+    snap = lost & (z[:, rm.IDX_P3] > 0.5 * DEG)
+    ay[snap], roll[snap], axle[snap], converged[snap] = ay_max[snap], z[snap, rm.IDX_P3], 0, True
     if isinstance(vehicles, rm.ModelArrays):
         return BatchLift(ay_g=ay, axle=np.where(converged, axle, 0), trailer_roll_rad=roll, converged=converged)
     # an unconverged lift, or one above the fully coupled rigid vehicle's (compliance only lowers it), is not a
