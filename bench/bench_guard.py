@@ -86,10 +86,13 @@ def guard_reaction() -> list[float]:
                 raise RuntimeError(f"unexpected trip {trip}")
             delays.append(watch.times[-1] - trip_sample[0])
             # lower (the trip's own reaction) and wait for level before the next round
+            # (home is the lower limit switch: the inclinometer reads its mounting offset there, not zero)
             end = time.monotonic() + 20
-            while insp.daq.latest().angle_rad > 0.02 * DEG and time.monotonic() < end:
+            while "level_stop" not in insp._tilt_t and time.monotonic() < end:
                 time.sleep(0.01)
-            time.sleep(0.2)
+            if "level_stop" not in insp._tilt_t:
+                raise RuntimeError("the deck did not lower after the trip")
+            time.sleep(0.1)
             insp.acknowledge_fault()
             if insp.state is State.RECOVERY:
                 insp.confirm_lowering()
@@ -126,7 +129,7 @@ def main() -> None:
     ok = "OK" if p99 <= TARGET_P99_S else "ABOVE TARGET"
     print("guard reaction: inclinometer sample received -> quick stop on the bus")
     print(f"{'trips':>8} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}  target p99 <= {TARGET_P99_S * 1e3:.0f} ms")
-    print(f"{len(d):>8} {p50 * 1e3:>8.2f} {p99 * 1e3:>8.2f} {d[-1] * 1e3:>8.2f}  {ok}")
+    print(f"{len(d):>8} {p50 * 1e3:>8.2f} {p99 * 1e3:>8.2f} {d[-1] * 1e3:>8.2f}  {ok}", flush=True)
     r = full_inspection()
     print("\nfull simulated inspection (test1, x20 requested)")
     print(f"{'wall s':>8} {'data s':>8} {'achieved x':>10} {'lost':>6}  verdict")

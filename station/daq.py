@@ -124,8 +124,13 @@ class Ring:
         self._buf = np.zeros((capacity, width))
         self._n = 0  # total rows ever pushed
         self.capacity = capacity
+        self._last_t = -math.inf
+        self._unordered_at = -1  # push count of the latest row older than the one before it (-1: none)
 
     def push(self, row: tuple[float, ...]) -> None:
+        if row[0] < self._last_t:
+            self._unordered_at = self._n
+        self._last_t = row[0]
         self._buf[self._n % self.capacity] = row
         self._n += 1
 
@@ -141,12 +146,25 @@ class Ring:
         return np.concatenate((self._buf[i:], self._buf[:i]))
 
     def since(self, t0_s: float, t1_s: float = math.inf) -> np.ndarray:
-        """Rows with t0_s <= t <= t1_s, oldest first."""
-        r = self.rows()
-        if len(r) == 0:
-            return r
-        m = (r[:, 0] >= t0_s) & (r[:, 0] <= t1_s)
-        return r[m]
+        """Rows with t0_s <= t <= t1_s, oldest first.
+
+        Called for every load sample while a group stands on the scale (the standstill window): with times in
+        order it bisects and copies only the window, not the whole ring (at x20 on the simulated deck the full
+        copy took more CPU than the process has)."""
+        n, c = self._n, self.capacity
+        if self._unordered_at >= 0 and n - self._unordered_at <= c:  # an out-of-order row is still held
+            r = self.rows()
+            return r[(r[:, 0] >= t0_s) & (r[:, 0] <= t1_s)] if len(r) else r
+        segments = (self._buf[:n],) if n <= c else (self._buf[n % c :], self._buf[: n % c])
+        parts = []
+        for seg in segments:
+            t = seg[:, 0]
+            lo, hi = np.searchsorted(t, t0_s, "left"), np.searchsorted(t, t1_s, "right")
+            if hi > lo:
+                parts.append(seg[lo:hi])
+        if not parts:
+            return np.zeros((0, self._buf.shape[1]))
+        return parts[0].copy() if len(parts) == 1 else np.concatenate(parts)
 
 
 @dataclass(frozen=True)

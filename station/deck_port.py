@@ -242,7 +242,7 @@ class HardwareDeckPort:
         lc = self.hw.loadcells.health()
         msg = "; ".join(str(getattr(e, "user_message", e)) for e in lc.errors)
         out["loadcells"] = DeviceHealth(
-            "loadcells", bool(lc.ok), lc.last_frame_age_s, sum(lc.counters.values()) if lc.counters else 0, msg
+            "loadcells", bool(lc.ok), lc.last_frame_age_s, _loadcell_error_count(lc.counters), msg
         )
         return out
 
@@ -251,20 +251,90 @@ class HardwareDeckPort:
         self._worker.join(2.0)
 
 
-class SimVehicleMover:
-    """VehicleMover over the simulation's vehicle (sim.vehicle_motion.VehicleMotion, duck-typed)."""
+_NOT_ERRORS = frozenset({"frames_ok", "replies"})
 
-    def __init__(self, vehicle: Any, scale_centre_m: float, speed_mps: float = 1.0):
+
+def _loadcell_error_count(counters: Mapping[str, int] | None) -> int:
+    """Errors among the indicator's running counters (good frames and command replies are not errors)."""
+    return sum(v for k, v in (counters or {}).items() if k not in _NOT_ERRORS)
+
+
+class SimVehicleMover:
+    """VehicleMover over the simulation's vehicle (sim.vehicle_motion.VehicleMotion, duck-typed).
+
+    Given the pads (``scale_m`` = start, end along the deck, m) and the strip (``strip_x_m``, its centre, m), the
+    driver stops where a careful driver would: the group alone and whole on the pads, no other axle touching
+    them, no tyre on the strip, no group with some axles across the strip and others not, and as much run-up
+    as it takes to reach ``speed_mps`` before the next axle crosses the strip. The strip decoder spaces axles by
+    time and speed, so a stop or a start between two axles of one group would split the group (see
+    drivers.strip_decoder.decode_groups). Without them (or when no such place exists) the group is centred.
+    """
+
+    def __init__(
+        self,
+        vehicle: Any,
+        scale_centre_m: float,
+        speed_mps: float = 1.0,
+        *,
+        scale_m: tuple[float, float] | None = None,
+        strip_x_m: float | None = None,
+        strip_width_m: float = 0.02,
+    ):
         self.vehicle = vehicle
         self._scale = _Centre(scale_centre_m)
         self.speed_mps = speed_mps
+        self.scale_m = scale_m
+        self.strip_x_m = strip_x_m
+        self.strip_width_m = strip_width_m
 
     def groups(self) -> tuple[str, ...]:
         return tuple(self.vehicle.layout.groups)
 
+    def stop_position_m(self, name: str) -> float:
+        """Front-axle position (m) at which to stop with group ``name`` on the pads."""
+        centred = float(self.vehicle.front_position_for_group(name, self._scale))
+        if self.scale_m is None or self.strip_x_m is None:
+            return centred
+        layout = self.vehicle.layout
+        behind = [a.behind_front_m for a in layout.axles]
+        mine = set(layout.group_axles(name))
+        groups = [layout.group_axles(g) for g in layout.groups]
+        start, end = self.scale_m
+        half = layout.contact_patch_length_m / 2
+        clear = half + self.strip_width_m / 2 + _STOP_MARGIN_M  # a patch this far from the strip centre is off it
+
+        def fits(x: float) -> bool:
+            for k, b in enumerate(behind):
+                ax = x - b
+                if k in mine:
+                    if not start + half + _STOP_MARGIN_M <= ax <= end - half - _STOP_MARGIN_M:
+                        return False
+                elif start - half - _STOP_MARGIN_M < ax < end + half + _STOP_MARGIN_M:
+                    return False
+                if abs(ax - self.strip_x_m) < clear:
+                    return False
+            return all(len({x - behind[k] > self.strip_x_m for k in g}) == 1 for g in groups)
+
+        # the decoder spaces axles by time and speed: the axles still to cross should find the vehicle at its
+        # steady speed, so the stop leaves them the run-up to reach it (or as much of it as there is room for)
+        accel = float(getattr(self.vehicle, "max_accel_mps2", 0.0)) or math.inf
+        runup = self.speed_mps**2 / (2 * accel) + _STOP_MARGIN_M
+
+        def room(x: float) -> float:
+            ahead = [self.strip_x_m - (x - b + half) for b in behind if x - b < self.strip_x_m]
+            return min(min(ahead, default=runup), runup)
+
+        span = end - start + max(behind) + 2.0
+        steps = int(span / _STOP_STEP_M)
+        best: tuple[float, float] | None = None
+        for d in sorted((i * _STOP_STEP_M for i in range(-steps, steps + 1)), key=abs):
+            x = centred + d
+            if fits(x) and (best is None or room(x) > best[1] + 1e-9):
+                best = (x, room(x))
+        return centred if best is None else best[0]
+
     def drive_to_group(self, index: int) -> None:
-        name = self.groups()[index]
-        self.vehicle.drive_to(self.vehicle.front_position_for_group(name, self._scale), self.speed_mps)
+        self.vehicle.drive_to(self.stop_position_m(self.groups()[index]), self.speed_mps)
 
     def arrived(self) -> bool:
         """The last drive_to_group() is done and the vehicle stands still."""
@@ -272,6 +342,10 @@ class SimVehicleMover:
 
     def drive_off(self) -> None:
         self.vehicle.drive(self.speed_mps)
+
+
+_STOP_MARGIN_M = 0.05  # clearance the careful driver keeps from the pad edges and the strip, m
+_STOP_STEP_M = 0.01
 
 
 class _Centre:

@@ -44,8 +44,16 @@ log = logging.getLogger(__name__)
 GROUP_LABELS = {"front": "front axle", "tractor_rear": "tractor rear group", "trailer": "trailer group"}
 TILT_GROUPS = ("tractor_rear", "trailer")  # the report tilts the rear groups; the front axle is weighed
 NOT_ASSESSED = "not assessed"
-# Trips after which the tilt samples so far are kept: the guard ended the tilt because the vehicle neared lift.
-KEEP_TILT_ON = (TripCause.HIGH_SIDE_LOAD, TripCause.LIFT_PREDICTED)
+# Trips after which the tilt samples so far are kept: the guard ended the tilt because the vehicle neared lift,
+# or because the high-side share jumped off its trend. Such a jump is either the body snapping over on soft
+# springs ahead of a lift (the vehicle showed what it does up to that angle) or the load sliding; either way
+# the samples before it measure the vehicle as it came onto the deck.
+KEEP_TILT_ON = (TripCause.HIGH_SIDE_LOAD, TripCause.LIFT_PREDICTED, TripCause.CARGO_SHIFT)
+# Of those, the ones where nothing had happened yet keep the lowering too; after a jump or with the high side
+# all but unloaded, the lowering runs on the other side of it: the tilt is cut at the sample that tripped.
+KEEP_LOWERING_ON = (TripCause.LIFT_PREDICTED,)
+# ... but a vehicle whose load moved on the deck never passes: its PASS becomes REFER with this reason.
+NO_PASS_AFTER = {TripCause.CARGO_SHIFT: "the load shifted during the tilt: have it secured, then inspect again"}
 
 
 @dataclass(frozen=True)
@@ -180,6 +188,7 @@ class _Group:
     tilt: TiltSamples | None = None
     skipped_reason: str | None = None
     log_id: int | None = None
+    ended_by: TripCause | None = None  # the trip that ended its kept tilt
 
 
 _DIRECTIONS = {State.TILTING: "up", State.HOLDING: "hold", State.LOWERING: "down"}
@@ -249,6 +258,7 @@ class Inspection:
         self.entries: OperatorEntries | None = None
         self.result: Any = None
         self.not_assessed: list[str] = []
+        self.verdict_notes: list[str] = []  # why the verdict differs from the analysis's
         self.verdict: str | None = None
         self.ticket_path: str | None = None
         self.abort_reason: str | None = None
@@ -546,6 +556,7 @@ class Inspection:
         self.action_weigh(cause)
         _, _, total, front = self._zero_loads()
         g.tilt = None
+        g.ended_by = None
         self.monitor.arm_tilt(total, front)
         self._tilt_t = {"up": self._latest().t_s}
         self.port.enable_drive()
@@ -624,6 +635,7 @@ class Inspection:
                 # the guard ended the tilt near lift: the samples so far are the measurement
                 self._tilt_t["trip"] = self._latest().t_s
                 self._keep_tilt = True
+                g.ended_by = self.fault.cause
             else:
                 g.tilt = None  # an interrupted tilt is not analysed (its raw samples stay in the log)
 
@@ -672,6 +684,11 @@ class Inspection:
         if get("assessed") is False or self.verdict.upper() == "NOT_ASSESSED":
             self.verdict = NOT_ASSESSED
             self.not_assessed = [f"analysis: {get('reason') or 'the roll model does not cover this vehicle'}"]
+            return
+        held = [NO_PASS_AFTER[g.ended_by] for g in self._groups if g.tilt is not None and g.ended_by in NO_PASS_AFTER]
+        if held and self.verdict.upper() == "PASS":
+            self.verdict = "REFER"
+            self.verdict_notes = [f"PASS withheld: {held[0]}"]
 
     def action_ticket(self, cause: str) -> None:
         """The verdict is in; the ticket is written by submit_entries outside the locks."""
@@ -755,6 +772,7 @@ class Inspection:
             "groups": groups,
             "verdict": self.verdict,
             "not_assessed": list(self.not_assessed),
+            "verdict_notes": list(self.verdict_notes),
             "ticket_path": self.ticket_path,
         }
         if self.result is not None:
@@ -841,7 +859,8 @@ class Inspection:
             g = self.group
             if self._keep_tilt and g is not None:
                 self._keep_tilt = False
-                self._build_tilt(g, s.t_s)
+                cut = self.fault.cause not in KEEP_LOWERING_ON
+                self._build_tilt(g, self._tilt_t["trip"] - 1e-9 if cut else s.t_s)
 
     def _on_trip(self, trip: Trip) -> None:
         with self._lock:
@@ -860,7 +879,13 @@ class Inspection:
             if rec.target in (State.SETTLING, State.READY, State.WEIGHED, State.TILTED, *_DIRECTIONS):
                 ctx = (self.inspection_id, g.log_id, _DIRECTIONS.get(rec.target, "static"))
             elif rec.target in (State.TRIPPED, State.ABORTING):
-                ctx = (self.inspection_id, g.log_id, "down" if self._latest().velocity_rad_s < 0 else "hold")
+                # the samples from here on: the deck lowers (an abort, or a trip whose reaction is to lower a
+                # tilted deck) or stands where it stopped
+                s = self._latest()
+                lowers = rec.target is State.ABORTING or (
+                    self.fault is not None and self.fault.reaction is Reaction.LOWER and not self._deck_level(s)
+                )
+                ctx = (self.inspection_id, g.log_id, "down" if lowers or s.velocity_rad_s < 0 else "hold")
         if hasattr(self.daq.sink, "context"):
             self.daq.sink.context = ctx  # type: ignore[union-attr]
 
@@ -1170,7 +1195,8 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any]) -> Any:
         vehicle_id=str(recording.inspection.get("vehicle_id", "")),
         vehicle_class=str(recording.inspection.get("vehicle_class", "general")),
         verdict=verdict,
-        reason="; ".join(summary.get("not_assessed") or []) or (None if verdict != "NOT_ASSESSED" else "no verdict"),
+        reason="; ".join(summary.get("not_assessed") or summary.get("verdict_notes") or [])
+        or (None if verdict != "NOT_ASSESSED" else "no verdict"),
         groups=groups,
         threshold_g=a.get("threshold_g"),
         threshold_lo_g=a.get("threshold_lo_g", interval[0]),

@@ -11,8 +11,9 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, cast, runtime_checkable
 
+from drivers.loadcells import PadLoads as IndicatorLoads
 from model.recording import AxleGeometry
 
 
@@ -28,24 +29,21 @@ class DriveState(enum.Enum):
 
 @dataclass(frozen=True)
 class PadLoads:
-    """The four load cells of the scale section, N (tare already removed by the indicator)."""
+    """The four load cells of the scale section, N (tare already removed by the indicator).
+
+    The corner sums are the indicator driver's own (drivers.loadcells.PadLoads, whose samples carry the same
+    four corners): one definition serves both. The station adds the shares its guards watch.
+    """
 
     high_front_n: float
     high_rear_n: float
     low_front_n: float
     low_rear_n: float
 
-    @property
-    def high_n(self) -> float:
-        return self.high_front_n + self.high_rear_n
-
-    @property
-    def low_n(self) -> float:
-        return self.low_front_n + self.low_rear_n
-
-    @property
-    def total_n(self) -> float:
-        return self.high_n + self.low_n
+    # the driver's properties, read through the same four field names (a ClassVar: not a dataclass field)
+    high_n: ClassVar[float] = cast(float, IndicatorLoads.high_n)  # high-side pad load, N
+    low_n: ClassVar[float] = cast(float, IndicatorLoads.low_n)  # low-side pad load, N
+    total_n: ClassVar[float] = cast(float, IndicatorLoads.total_n)
 
     @property
     def high_share(self) -> float:

@@ -1,11 +1,14 @@
-"""End to end on the simulated deck (SimDeck through build_hardware, the real drivers, HardwareDeckPort):
-a full automatic inspection of a scenario, and a SIGKILL during a tilt followed by a restart.
+"""End to end on the simulated deck (SimDeck through build_hardware, the real drivers, HardwareDeckPort, the
+real analysis): a full automatic inspection of every scenario, and a SIGKILL during a tilt followed by a restart.
 
-The tilt is shortened (3 deg at 1 deg/s) so the file stays fast; the procedure is the same.
+The tilt is shortened (3 deg at 1 deg/s, half a second of hold) so the file stays fast; the procedure is the same.
+Every scenario runs in a child process, two at a time, so one's analysis overlaps the other's inspection (the
+analysis runs at a lower priority: the other inspection keeps its real time); each test then checks one.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -13,28 +16,108 @@ import subprocess
 import sys
 import textwrap
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from model.units import DEG, G0
+from sim.scenarios import load_scenario, scenario_names
 from station.cli.inspect import SimSession, inspection_config_from
 from station.config import load_station_config
 from station.inspection import InspectionConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-TIME_SCALE = 10.0
+TIME_SCALE = 20.0
+QUICK_TILT_DEG = 3.0
+LANES = 2  # scenarios run at once
+SCENARIO_TIMEOUT_S = 600.0
+# the longest first, so the short ones fill the other lane: the simulated pads are slow past a snap-through,
+# and test1's analysis takes the longest
+SLOW_FIRST = ("lifts_below_max", "test1")
+# the first test to ask for a result waits for its scenario's whole run (1 to 3 minutes on a busy 2-core machine)
+pytestmark = pytest.mark.timeout(SCENARIO_TIMEOUT_S + 60)
 
 
 def quick_config(cfg) -> InspectionConfig:  # type: ignore[no-untyped-def]
     base = inspection_config_from(cfg)
-    # The drivers' own heartbeat verdicts are in data time: at x10 on a loaded CI machine they flap, so this
-    # test watches data age only (the heartbeat-verdict trip is covered against the scripted deck).
-    safety = replace(base.safety, heartbeat_devices=())
+    # Watchdogs are covered deterministically in test_safety.py. Here, on a shared CI machine at x20, a host
+    # stall would trip them and end a tilt early, which is not what this test is about: the drivers' heartbeat
+    # verdicts are left out and the data-age watchdog allows 2 s of host time.
+    safety = replace(base.safety, heartbeat_devices=(), heartbeat_timeout_host_s=2.0)
     return replace(
-        base, tilt_angle_rad=3.0 * DEG, tilt_rate_rad_s=1.0 * DEG, lower_rate_rad_s=1.0 * DEG, hold_s=0.5, safety=safety
+        base,
+        tilt_angle_rad=QUICK_TILT_DEG * DEG,
+        tilt_rate_rad_s=1.0 * DEG,
+        lower_rate_rad_s=1.0 * DEG,
+        hold_s=0.5,
+        safety=safety,
     )
+
+
+def run_scenario(name: str, db: str, ticket_dir: str) -> dict[str, Any]:
+    """One whole automatic inspection of scenario ``name`` (in a child process); its result as plain data."""
+    from station.inspection import _analyse
+
+    def analyse_at_low_priority(recording: Any) -> Any:
+        os.nice(10)  # the process ends after its analysis: the other lane's inspection keeps the CPU
+        return _analyse(recording)
+
+    cfg = load_station_config(ROOT / "config" / "station.toml")
+    with SimSession(
+        cfg,
+        name,
+        db=db,
+        ticket_dir=ticket_dir,
+        time_scale=TIME_SCALE,
+        inspection_config=quick_config(cfg),
+        analyse=analyse_at_low_priority,
+    ) as ses:
+        summary = ses.run(step_timeout_s=240)
+        lost = ses.inspection.daq.lost_samples
+    return {"summary": summary, "lost_samples": lost}
+
+
+CHILD_RUN = "import json, sys; from tests.test_inspection_sim import run_scenario; " + (
+    "print(json.dumps(run_scenario(*sys.argv[1:4]), default=str))"
+)
+
+
+def _launch(name: str, tmp: Path) -> dict[str, Any]:
+    db, tickets = tmp / f"{name}.db", tmp / f"tickets-{name}"
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-c", CHILD_RUN, name, str(db), str(tickets)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=SCENARIO_TIMEOUT_S,
+    )
+    if proc.returncode != 0:
+        raise AssertionError(f"scenario {name} failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out.update(db=str(db), wall_s=time.monotonic() - t0, stderr=proc.stderr)
+    return out
+
+
+@pytest.fixture(scope="module")
+def scenario_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """The inspection of every scenario a selected test asks for, started at once on LANES workers;
+    name -> Future of its result."""
+    wanted = {
+        item.callspec.params["name"]
+        for item in request.session.items
+        if "scenario_runs" in getattr(item, "fixturenames", ()) and hasattr(item, "callspec")
+    }
+    tmp = tmp_path_factory.mktemp("scenarios")
+    with ThreadPoolExecutor(LANES) as pool:
+        names = sorted(wanted, key=lambda n: (n not in SLOW_FIRST, n))
+        futures: dict[str, Future[dict[str, Any]]] = {n: pool.submit(_launch, n, tmp) for n in names}
+        yield futures
+        for f in futures.values():
+            f.cancel()
 
 
 @pytest.fixture(scope="module")
@@ -42,61 +125,112 @@ def station_cfg():  # type: ignore[no-untyped-def]
     return load_station_config(ROOT / "config" / "station.toml")
 
 
-def test_full_auto_inspection_of_a_scenario(tmp_path: Path, station_cfg) -> None:  # type: ignore[no-untyped-def]
-    db = tmp_path / "log.db"
-    with SimSession(
-        station_cfg,
-        "test1",
-        db=str(db),
-        ticket_dir=str(tmp_path / "tickets"),
-        time_scale=TIME_SCALE,
-        inspection_config=quick_config(station_cfg),
-    ) as ses:
-        ses.mover.speed_mps = 3.0  # a brisk driver: the approach is not what this test is about
-        summary = ses.run(step_timeout_s=60)
-        scenario = ses.scenario
-        insp = ses.inspection
-        detail = ses.repo.get_inspection(summary["inspection_id"])
-    truth_axles = scenario.true_axles()
+def _events(db: str) -> list[tuple[str, str]]:
+    con = sqlite3.connect(db)
+    try:
+        return [(k, m) for k, m in con.execute("select kind, message from events order by id")]
+    finally:
+        con.close()
+
+
+def _max_up_angle_deg(db: str, group_id: int) -> float:
+    con = sqlite3.connect(db)
+    try:
+        q = "select max(theta_deg) from raw_samples where group_id = ? and direction = 'up'"
+        return float(con.execute(q, (group_id,)).fetchone()[0])
+    finally:
+        con.close()
+
+
+@pytest.mark.parametrize("name", scenario_names())
+def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, station_cfg) -> None:  # type: ignore[no-untyped-def]
+    run = scenario_runs[name].result(timeout=SCENARIO_TIMEOUT_S)
+    summary, db = run["summary"], run["db"]
+    scenario = load_scenario(name)
+    assert scenario.expected_verdict is not None, f"{name}: the scenario must say which verdict it expects"
     truth_kg = {
         "front": scenario.vehicle.WAXL1,
         "tractor_rear": scenario.vehicle.WAXL2,
         "trailer": scenario.vehicle.WAXL3,
     }
+    truth_axles = scenario.true_axles()
+    pitch = station_cfg.strip.pitch_m  # the strip knows a track and a dual spacing to better than one pitch
     groups = {g["name"]: g for g in summary["groups"]}
-    for name, kg in truth_kg.items():
-        g = groups[name]
-        assert g["skipped_reason"] is None, g["skipped_reason"]
-        assert g["load_n"] / G0 == pytest.approx(kg, rel=0.005), name
-        assert len(g["axles"]) == len(truth_axles[name])
-        for a, t in zip(g["axles"], truth_axles[name], strict=True):
-            assert a["track_m"] == pytest.approx(t.track_m, rel=0.01)
-            assert a["tyres_per_side"] == t.tyres_per_side
-    assert groups["tractor_rear"]["tilt_samples"] > 300 and groups["trailer"]["tilt_samples"] > 300
+    assert set(groups) == set(truth_kg)
+    for gname, kg in truth_kg.items():
+        g = groups[gname]
+        assert g["skipped_reason"] is None, (gname, g["skipped_reason"])
+        assert g["load_n"] / G0 == pytest.approx(kg, rel=0.005), gname
+        assert len(g["axles"]) == len(truth_axles[gname]), gname
+        for a, t in zip(g["axles"], truth_axles[gname], strict=True):
+            assert a["tyres_per_side"] == t.tyres_per_side, gname
+            assert abs(a["track_m"] - t.track_m) <= pitch, (gname, a["track_m"], t.track_m)
+            assert abs(a["dual_spacing_m"] - t.dual_spacing_m) <= pitch, (gname, a["dual_spacing_m"])
     assert groups["front"]["tilt_samples"] == 0
-    # the verdict: the scenario's when the analysis is installed, otherwise "not assessed" with the reason
-    try:
-        import model.analysis  # noqa: F401
-    except ModuleNotFoundError:
-        assert summary["verdict"] == "not assessed"
-        assert any("analysis" in r for r in summary["not_assessed"])
+    events = _events(db)
+    guard_trips = [m for k, m in events if k == "trip"]
+    if name == "lifts_below_max":
+        # Each group's body snaps over on its soft springs below the tilt angle: a guard stops the tilt (the
+        # high-side guard; the cargo-shift guard when the first frame of the snap lands off the share trend),
+        # the deck lowers, the samples up to the stop are the measurement and the verdict is FAIL.
+        assert guard_trips, "the guards let the deck tilt on"
+        assert guard_trips[0].startswith("high-side load"), guard_trips  # the tractor group goes first
+        assert all(m.startswith(("high-side load", "cargo shift")) for m in guard_trips), guard_trips
+        for gid, gname in ((2, "tractor_rear"), (3, "trailer")):
+            assert _max_up_angle_deg(db, gid) < QUICK_TILT_DEG - 0.2, gname  # stopped well short of the angle
+            assert groups[gname]["tilt_samples"] > 100, gname  # ... and its samples kept
     else:
-        if scenario.expected_verdict:
-            assert summary["verdict"].upper() == scenario.expected_verdict.upper()
+        assert guard_trips == [], guard_trips  # an ordinary vehicle tilts to the angle without a trip
+        for gname in ("tractor_rear", "trailer"):
+            assert groups[gname]["tilt_samples"] > 300, gname
+    # the verdict the scenario expects, from the real analysis, with its threshold and interval
+    analysis = summary["analysis"]
+    lo, hi = analysis["interval_g"]
+    assert lo <= analysis["threshold_g"] <= hi
+    assert summary["verdict"].upper() == scenario.expected_verdict, (summary["verdict"], analysis["threshold_g"])
+    assert summary["not_assessed"] == []
     ticket = Path(summary["ticket_path"])
-    assert ticket.is_file() and "SIM-test1" in ticket.read_text(encoding="utf-8")
+    text = ticket.read_text(encoding="utf-8")
+    assert f"SIM-{name}" in text and scenario.expected_verdict in text.upper()
     # the log: closed, sealed, with its raw samples and transitions
-    assert detail.summary.closed_at is not None
-    assert insp.daq.lost_samples == 0
+    assert run["lost_samples"] == 0
     con = sqlite3.connect(db)
     try:
+        closed = con.execute("select count(*) from inspections where closed_at is not null").fetchone()[0]
         dirs = dict(con.execute("select direction, count(*) from raw_samples group by direction").fetchall())
         n_seal = con.execute("select count(*) from seals").fetchone()[0]
-        n_trans = con.execute("select count(*) from events where kind = 'transition'").fetchone()[0]
     finally:
         con.close()
+    n_trans = sum(1 for k, _ in events if k == "transition")
+    assert closed == 1 and n_seal == 1 and n_trans >= 15
     assert dirs.get("up", 0) > 100 and dirs.get("down", 0) > 100 and dirs.get("static", 0) > 100
-    assert n_seal == 1 and n_trans >= 15
+    if not guard_trips:
+        # a normal run is quiet: sound channels are not reported noisy (a real fault still is: test_loadcells.py)
+        noisy = [ln for ln in run["stderr"].splitlines() if "is noisy" in ln]
+        assert noisy == [], noisy[:5]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            n,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="model.analysis: from the tilts a guard ended at a snap-through it infers a trailer CG so "
+                "high that the threshold comes out 0 g with an interval reaching below -0.3 g (true: 0.126 g)",
+            ),
+        )
+        if n == "lifts_below_max"
+        else n
+        for n in scenario_names()
+    ],
+)
+def test_threshold_is_a_physical_acceleration(name: str, scenario_runs) -> None:  # type: ignore[no-untyped-def]
+    """The threshold and its 95% interval are lateral accelerations at which a wheel lifts: above zero."""
+    analysis = scenario_runs[name].result(timeout=SCENARIO_TIMEOUT_S)["summary"]["analysis"]
+    lo, hi = analysis["interval_g"]
+    assert 0 < lo <= analysis["threshold_g"] <= hi < 1.0, (lo, analysis["threshold_g"], hi)
 
 
 CHILD = textwrap.dedent(
@@ -109,10 +243,10 @@ CHILD = textwrap.dedent(
     cfg = load_station_config(sys.argv[1])
     base = inspection_config_from(cfg)
     ic = replace(base, tilt_angle_rad=3.0 * DEG, tilt_rate_rad_s=0.25 * DEG, hold_s=0.5,
-                 safety=replace(base.safety, heartbeat_devices=()))
+                 safety=replace(base.safety, heartbeat_devices=(), heartbeat_timeout_host_s=2.0))
     with SimSession(cfg, "test1", db=sys.argv[2], ticket_dir=sys.argv[3], time_scale=10.0,
                     inspection_config=ic) as ses:
-        ses.run(step_timeout_s=60)
+        ses.run(step_timeout_s=120)
     """
 )
 
@@ -140,8 +274,8 @@ def test_sigkill_during_a_tilt_leaves_a_consistent_log(tmp_path: Path, station_c
         stderr=subprocess.DEVNULL,
     )
     try:
-        deadline = time.monotonic() + 60
-        while _count_up(db) < 200:  # well into the tractor group's tilt (written batch by batch)
+        deadline = time.monotonic() + 120
+        while _count_up(db) < 300:  # well into the tractor group's tilt (written batch by batch)
             assert proc.poll() is None, "the inspection ended before the tilt"
             assert time.monotonic() < deadline, "no tilt samples reached the log"
             time.sleep(0.05)
@@ -159,12 +293,18 @@ def test_sigkill_during_a_tilt_leaves_a_consistent_log(tmp_path: Path, station_c
         orphans = con.execute(
             "select count(*) from raw_samples r left join axle_groups g on r.group_id = g.id where g.id is null"
         ).fetchone()[0]
-        t = [r[0] for r in con.execute("select t_s from raw_samples order by id")]
+        rows = con.execute("select t_s, seq, theta_deg from raw_samples where direction = 'up' order by id").fetchall()
     finally:
         con.close()
-    assert len(open_ids) == 1 and n_up >= 200 and orphans == 0
+    assert len(open_ids) == 1 and n_up >= 300 and orphans == 0
+    t = [r[0] for r in rows]
     assert all(b > a for a, b in zip(t, t[1:], strict=False))  # every batch that landed is whole and in order
-    # restart: the open inspection is closed as aborted (its samples kept), the station starts again
+    seqs = [r[1] for r in rows if r[1] is not None]
+    assert all((b - a) % 65536 == 1 for a, b in zip(seqs, seqs[1:], strict=False))  # no frame missing before the cut
+    last_deg = rows[-1][2]
+    assert last_deg > 0.3  # killed mid-tilt
+    # restart with the deck where the jacks held it: the open inspection is closed as aborted (its samples kept),
+    # and the station enters recovery, asking before it lowers
     with SimSession(
         station_cfg,
         "test1",
@@ -172,16 +312,25 @@ def test_sigkill_during_a_tilt_leaves_a_consistent_log(tmp_path: Path, station_c
         ticket_dir=str(tmp_path / "t"),
         time_scale=TIME_SCALE,
         inspection_config=quick_config(station_cfg),
+        deck_angle_rad=last_deg * DEG,
     ) as ses:
         assert ses.recovered == open_ids
         detail = ses.repo.get_inspection(open_ids[0])
         assert detail.summary.outcome == "ABORTED"
-        deadline = time.monotonic() + 20
-        while not ses.inspection.started_up:
+        insp = ses.inspection
+        deadline = time.monotonic() + 30
+        while not insp.started_up:
             assert time.monotonic() < deadline
             time.sleep(0.02)
-        # an in-process simulated deck restarts level; a tilted deck would enter recovery (test_sequencer)
-        assert ses.inspection.state.value in ("idle", "recovery")
+        assert insp.state.value == "recovery"
+        time.sleep(0.5)
+        assert ses.hw.sim.world.deck_angle_rad == pytest.approx(last_deg * DEG, abs=0.01 * DEG)  # nothing moved
+        insp.confirm_lowering()
+        deadline = time.monotonic() + 60
+        while insp.state.value != "idle":
+            assert time.monotonic() < deadline, insp.state
+            time.sleep(0.02)
+        assert abs(ses.hw.sim.world.deck_angle_rad) < 0.1 * DEG
     con = sqlite3.connect(db)
     try:
         assert con.execute("select count(*) from raw_samples where direction = 'up'").fetchone()[0] == n_up

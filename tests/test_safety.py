@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
+from model.recording import OperatorEntries
 from model.units import DEG
 from station.daq import DeckState
 from station.errors import SafetyTrip, SequenceError
@@ -35,7 +36,7 @@ from station.safety import (
     tilt_interlocks,
 )
 from station.sequencer import State
-from tests.test_sequencer import FRONT, TRACTOR, FakeDeck, Group, make_inspection, to_ready
+from tests.test_sequencer import FRONT, TRACTOR, TRAILER, FakeDeck, Group, make_inspection, to_ready
 
 CFG = SafetyConfig()
 
@@ -159,11 +160,31 @@ def _over_angle(deck: FakeDeck, insp: Inspection) -> None:
     deck.angle = insp.config.safety.max_angle_rad + 0.05 * DEG
 
 
+def _unhealthy(*devices: str) -> Callable[[FakeDeck, Inspection], None]:
+    """The drivers report a lost heartbeat; only the watchdog ticker (Inspection.tick) sees it."""
+
+    def f(deck: FakeDeck, insp: Inspection) -> None:
+        deck.unhealthy = set(devices)
+        deck.on_step.append(insp.tick)
+
+    return f
+
+
 TILT_STATES = ("tilting", "holding", "lowering")
+# the tractor group's steps, level deck, drive idle: a trip here still stops and disables
+GROUP_STATES = ("approach", "settling", "ready", "weighed", "tilted")
+ANY_STATE = (*GROUP_STATES, *TILT_STATES)
 FAULTS = (
-    Fault("estop input", TripCause.ESTOP, _press, lambda d: d.press_estop(False), ("ready", *TILT_STATES)),
-    Fault("estop key", TripCause.ESTOP, _key, lambda d: None, ("ready", *TILT_STATES)),
+    Fault("estop input", TripCause.ESTOP, _press, lambda d: d.press_estop(False), ANY_STATE),
+    Fault("estop key", TripCause.ESTOP, _key, lambda d: None, ANY_STATE),
     Fault("angle limit", TripCause.ANGLE_LIMIT, _over_angle, lambda d: None, ("tilting", "holding")),
+    Fault(
+        "upper limit switch",
+        TripCause.UPPER_LIMIT_SWITCH,
+        _set(upper_limit=True),
+        _clear(upper_limit=False),
+        ("tilting", "holding"),
+    ),
     Fault("high side", TripCause.HIGH_SIDE_LOAD, _set(share_shift=0.45), _clear(share_shift=0.0), TILT_STATES),
     Fault("creep split", TripCause.CREEP, _set(front_shift=0.1), _clear(front_shift=0.0), TILT_STATES),
     Fault("creep total", TripCause.CREEP, _set(total_factor=0.9), _clear(total_factor=1.0), TILT_STATES),
@@ -171,15 +192,23 @@ FAULTS = (
     Fault("angle silent", TripCause.HEARTBEAT_SENSOR, _set(silent={"angle"}), _clear(silent=set()), TILT_STATES),
     Fault("drive silent", TripCause.HEARTBEAT_DRIVE, _set(silent={"drive"}), _clear(silent=set()), TILT_STATES),
     Fault("loads silent", TripCause.HEARTBEAT_SENSOR, _set(silent={"loads"}), _clear(silent=set()), TILT_STATES),
+    Fault("drive heartbeat", TripCause.HEARTBEAT_DRIVE, _unhealthy("drive"), _clear(unhealthy=set()), TILT_STATES),
+    Fault(
+        "inclinometer heartbeat",
+        TripCause.HEARTBEAT_SENSOR,
+        _unhealthy("inclinometer"),
+        _clear(unhealthy=set()),
+        TILT_STATES,
+    ),
     Fault(
         "disagree", TripCause.ANGLE_DISAGREE, _set(incl_offset_rad=-0.6 * DEG), _clear(incl_offset_rad=0.0), TILT_STATES
     ),
     Fault(
         "drive fault",
         TripCause.DRIVE_FAULT,
-        _set(drive=DriveState.FAULT),
+        _set(drive=DriveState.FAULT),  # the drive's EMCY and its FAULT statusword
         _clear(drive=DriveState.DISABLED),
-        ("ready", *TILT_STATES),
+        ANY_STATE,
     ),
     Fault(
         "load cell",
@@ -198,8 +227,25 @@ def _to_state(deck: FakeDeck, insp: Inspection, where: str) -> None:
     to_ready(deck, insp, FRONT)
     insp.weigh()
     insp.next_group()
-    to_ready(deck, insp, TRACTOR)
+    deck.drive_off()
+    deck.step(5)
+    if where == "approach":
+        assert insp.state is State.APPROACH
+        return
+    deck.drive_on(TRACTOR)
+    deck.step_until(lambda: insp.state is State.SETTLING)
+    if where == "settling":
+        return
+    deck.step_until(lambda: insp.state is State.READY)
     if where == "ready":
+        return
+    if where == "weighed":
+        insp.weigh()
+        assert insp.state is State.WEIGHED
+        return
+    if where == "tilted":
+        insp.tilt()
+        deck.step_until(lambda: insp.state is State.TILTED)
         return
     insp.tilt()
     deck.step(150)  # 1.5 deg: the share trend is established
@@ -253,8 +299,12 @@ def test_trip_ends_in_the_safe_state_with_the_event_logged(fault: Fault, where: 
                 insp.acknowledge_fault()
         assert insp.state is State.TRIPPED
         fault.clear(deck)
+        deck.on_step.clear()
         deck.step(80)
         insp.acknowledge_fault()
+        assert any(e.kind == "operator" and "acknowledged" in e.text for e in insp.snapshot().events)
+        if deck.group is None:  # tripped on the approach: the driver goes on
+            deck.drive_on(TRACTOR)
         assert insp.monitor.latched is None
         if abs(deck.angle) <= insp.config.safety.level_tol_rad:
             assert insp.state in (State.SETTLING, State.READY)
@@ -265,8 +315,9 @@ def test_trip_ends_in_the_safe_state_with_the_event_logged(fault: Fault, where: 
         # the interrupted tilt is not kept for the analysis; the group may be tilted again
         deck.step_until(lambda: insp.state is State.READY)
         g = insp.recording().group("tractor_rear")
-        if fault.cause in KEEP_TILT_ON and where != "ready":
-            assert g is not None and g.tilt is not None  # the guard ended the tilt: its samples are the measurement
+        if where == "tilted" or (fault.cause in KEEP_TILT_ON and where in TILT_STATES):
+            # a finished tilt stays; a guard that ended the tilt near lift: its samples are the measurement
+            assert g is not None and g.tilt is not None
         else:
             assert g is None or g.tilt is None
         insp.tilt()
@@ -348,3 +399,110 @@ def test_acknowledge_without_a_fault_is_refused() -> None:
     insp = make_inspection(deck)
     with pytest.raises(SequenceError, match="no fault"):
         insp.acknowledge_fault()
+
+
+# Trips outside an axle group's steps: before an inspection starts, while the deck lowers at start-up
+# (recovery), and while an abort lowers the deck. The drive, the e-stop and the watchdogs guard these too.
+OTHER_STATES = ("idle", "recovery lowering", "aborting")
+OTHER_FAULTS = {
+    "estop input": OTHER_STATES,
+    "estop key": OTHER_STATES,
+    "drive fault": OTHER_STATES,
+    "angle silent": ("recovery lowering", "aborting"),  # the watchdogs run while the deck is off level
+    "loads silent": ("recovery lowering", "aborting"),
+}
+OTHER_CASES = [
+    pytest.param(f, s, id=f"{f.name}-{s}") for f in FAULTS if f.name in OTHER_FAULTS for s in OTHER_FAULTS[f.name]
+]
+
+
+def _to_other_state(where: str) -> tuple[FakeDeck, Inspection]:
+    if where == "recovery lowering":
+        deck = FakeDeck(seed=9, start_angle_rad=2.0 * DEG)
+        insp = make_inspection(deck)
+        assert insp.state is State.RECOVERY
+        insp.confirm_lowering()
+        deck.step(30)
+        assert insp.state is State.RECOVERY_LOWERING and deck.angle > 1.0 * DEG
+        return deck, insp
+    deck = FakeDeck(seed=9)
+    insp = make_inspection(deck)
+    if where == "aborting":
+        _to_state(deck, insp, "tilting")
+        insp.abort("the driver asked to leave")
+        deck.step(10)
+        assert insp.state is State.ABORTING and deck.angle > 0.5 * DEG
+    else:
+        deck.step(int(insp.config.watchdog_grace_s / 0.01) + 20)  # the watchdogs are armed
+        assert insp.state is State.IDLE
+    return deck, insp
+
+
+@pytest.mark.parametrize(("fault", "where"), OTHER_CASES)
+def test_trip_outside_the_group_steps_ends_safe_with_the_event_logged(fault: Fault, where: str) -> None:
+    deck, insp = _to_other_state(where)
+    try:
+        n_before = len(deck.commands)
+        fault.inject(deck, insp)
+        deck.step_until(lambda: insp.monitor.latched is not None, limit=200)
+        trip = insp.monitor.latched
+        assert trip is not None and trip.cause is fault.cause, trip
+        reaction = REACTIONS[fault.cause]
+        assert [c[1] for c in deck.commands[n_before:][:2]] == ["stop_now", REACTION_COMMAND[reaction]]
+        assert insp.state is State.TRIPPED
+        assert any(e.kind == "trip" and fault.cause.value in e.text for e in insp.snapshot().events)
+        angle_at_trip = deck.angle
+        deck.step(800)
+        if reaction is Reaction.LOWER:
+            assert abs(deck.angle) <= insp.config.home_tol_rad
+        else:
+            assert deck.angle == pytest.approx(angle_at_trip, abs=1e-12) and deck.rate == 0.0
+        assert insp.state is State.TRIPPED  # latched until acknowledged
+        fault.clear(deck)
+        deck.step(80)
+        insp.acknowledge_fault()
+        # a deck left tilted asks the operator before it lowers again
+        if abs(deck.angle) > insp.config.safety.level_tol_rad:
+            assert insp.state is State.RECOVERY
+            insp.confirm_lowering()
+            deck.step_until(lambda: insp.state is not State.RECOVERY_LOWERING)
+        assert abs(deck.angle) <= insp.config.safety.level_tol_rad
+        deck.step(5)
+        if where == "aborting":
+            insp.abort("the driver asked to leave")
+            assert insp.state is State.ABORTED
+        else:
+            assert insp.state is State.IDLE
+            insp.start("T2", "tractor-semitrailer", "op")  # the station carries on
+            assert insp.state is State.APPROACH
+    finally:
+        insp.close()
+
+
+@pytest.mark.parametrize(("analysed", "verdict"), [("PASS", "REFER"), ("FAIL", "FAIL")])
+def test_a_tilt_ended_by_a_cargo_shift_is_kept_but_never_passes(analysed: str, verdict: str) -> None:
+    deck = FakeDeck(seed=13)
+    insp = make_inspection(deck, analyse=lambda rec: {"verdict": analysed})
+    try:
+        _to_state(deck, insp, "tilting")
+        deck.share_shift = 0.06  # the load slides toward the low side
+        deck.step_until(lambda: insp.monitor.latched is not None, limit=200)
+        assert insp.monitor.latched is not None and insp.monitor.latched.cause is TripCause.CARGO_SHIFT
+        deck.step(800)
+        deck.share_shift = 0.0
+        insp.acknowledge_fault()
+        deck.step_until(lambda: insp.state is State.READY)
+        tilt = insp.recording().group("tractor_rear").tilt  # type: ignore[union-attr]
+        assert tilt is not None and set(tilt.direction) == {"up"}  # cut at the sample that tripped
+        assert max(tilt.theta_deg) < insp.config.tilt_angle_rad / DEG
+        insp.next_group()
+        to_ready(deck, insp, TRAILER)
+        insp.tilt()
+        deck.step_until(lambda: insp.state is State.TILTED)
+        insp.next_group()
+        insp.submit_entries(OperatorEntries())
+        summary = insp.result_summary()
+        assert summary["verdict"] == verdict
+        assert bool(summary["verdict_notes"]) is (verdict != analysed)
+    finally:
+        insp.close()

@@ -8,7 +8,7 @@ deterministic. test_safety.py reuses it.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -72,6 +72,9 @@ class FakeDeck:
         self.front_shift = 0.0  # creep: moves load from the front to the rear cells
         self.total_factor = 1.0
         self.healthy = True
+        self.unhealthy: set[str] = set()  # devices whose driver reports a lost heartbeat
+        self.upper_limit = False  # the jacks' upper limit switch
+        self.on_step: list[Callable[[], None]] = []  # called after every step (e.g. the watchdog ticker)
 
     # --- DeckPort ---------------------------------------------------------------------
     def subscribe(self, callback: SampleCallback) -> None:
@@ -127,10 +130,8 @@ class FakeDeck:
         self.groups.clear()
 
     def health(self) -> Mapping[str, DeviceHealth]:
-        return {
-            n: DeviceHealth(n, self.healthy, 0.0, 0, "" if self.healthy else "heartbeat lost")
-            for n in ("drive", "inclinometer", "strip", "loadcells")
-        }
+        ok = {n: self.healthy and n not in self.unhealthy for n in ("drive", "inclinometer", "strip", "loadcells")}
+        return {n: DeviceHealth(n, v, 0.0, 0, "" if v else "heartbeat lost") for n, v in ok.items()}
 
     def close(self) -> None:
         pass
@@ -168,13 +169,16 @@ class FakeDeck:
                 self.angle, self.rate = 0.0, 0.0
             self.counter = (self.counter + 1) % 65536
             if "drive" not in self.silent:
-                self.emit(DriveSample(None, self.t, self.drive, self.angle, self.rate, self.angle <= 1e-6, False))
+                lower = self.angle <= 1e-6
+                self.emit(DriveSample(None, self.t, self.drive, self.angle, self.rate, lower, self.upper_limit))
             if "angle" not in self.silent:
                 self.emit(AngleSample(None, self.t, self.angle + self.incl_offset_rad))
             if "loads" not in self.silent:
                 ld = self.loads()
                 noisy = PadLoads(*(x + float(self.rng.normal(0, self.noise_n)) for x in _cells(ld)))
                 self.emit(LoadSample(self.counter, self.t, noisy, False, self.load_faults))
+            for f in self.on_step:
+                f()
 
     def press_estop(self, active: bool = True) -> None:
         self.emit(InputEvent(None, self.t, "estop", active))

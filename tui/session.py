@@ -351,7 +351,13 @@ def build_session(
         mover = None
         if deck is not None and getattr(deck.world, "vehicle", None) is not None:
             speed = float(getattr(session_scenario, "approach_speed_mps", 1.0))
-            mover = SimVehicleMover(deck.world.vehicle, (d.scale_start_x_m + d.scale_end_x_m) / 2, speed)
+            mover = SimVehicleMover(
+                deck.world.vehicle,
+                (d.scale_start_x_m + d.scale_end_x_m) / 2,
+                speed,
+                scale_m=(d.scale_start_x_m, d.scale_end_x_m),
+                strip_x_m=d.strip_x_m,
+            )
         return ConsoleSession(
             inspection=insp,
             station_id=cfg.station.id,

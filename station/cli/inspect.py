@@ -11,6 +11,7 @@ import argparse
 import importlib
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,8 @@ class SimSession:
     """The simulated deck with a scenario, the log, and an Inspection over them; a context manager.
 
     ``inspection_config`` overrides the one derived from the station config (tests use a quicker tilt).
+    ``deck_angle_rad``: the simulated deck starts tilted at this angle, as a crash of the station left it (the
+    screw jacks hold the deck where they stopped): the inspection then starts in recovery.
     """
 
     def __init__(
@@ -91,6 +94,7 @@ class SimSession:
         time_scale: float | None = None,
         inspection_config: Any = None,
         analyse: Any = None,
+        deck_angle_rad: float = 0.0,
     ):
         from station.deck_port import HardwareDeckPort, SimVehicleMover
         from station.hardware import build_hardware, build_sim_deck
@@ -98,10 +102,13 @@ class SimSession:
         from station.log.repository import LogRepository
         from station.log.writer import SampleWriter
 
+        cfg = sim_watchdog_floors(cfg, time_scale if time_scale is not None else cfg.hardware.time_scale)
         self.cfg = cfg
         self.ticket_dir = Path(ticket_dir or "tickets")
         self.ticket_dir.mkdir(parents=True, exist_ok=True)
         deck = build_sim_deck(cfg, time_scale=time_scale, scenario=scenario)
+        if deck_angle_rad:
+            _tilt_sim_deck(deck, deck_angle_rad)
         self.scenario = _scenario(deck, scenario)
         self.repo = LogRepository.open(db)
         self.writer = SampleWriter(self.repo.engine)
@@ -132,7 +139,11 @@ class SimSession:
             )
             self.inspection.open()
             self.mover = SimVehicleMover(
-                hw.sim.world.vehicle, (d.scale_start_x_m + d.scale_end_x_m) / 2, float(self.scenario.approach_speed_mps)
+                hw.sim.world.vehicle,
+                (d.scale_start_x_m + d.scale_end_x_m) / 2,
+                float(self.scenario.approach_speed_mps),
+                scale_m=(d.scale_start_x_m, d.scale_end_x_m),
+                strip_x_m=d.strip_x_m,
             )
         except BaseException:
             self.close()
@@ -174,6 +185,39 @@ class SimSession:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _tilt_sim_deck(deck: Any, angle_rad: float) -> None:
+    """Put a simulated deck (built, not started) at ``angle_rad``: its jack stroke, deck angle and inclinometer."""
+    deck.jack.position_m = deck.kinematics.stroke_from_angle(angle_rad)
+    world = deck.world
+    world.deck_angle_rad = deck.jack.angle_rad
+    world.inclinometer_element_rad = world.deck_angle_rad + world.mount.offset_rad
+
+
+SIM_HOST_FLOOR_S = 0.25  # host seconds a data-time watchdog of the simulated deck allows at least
+
+
+def sim_watchdog_floors(cfg: Any, time_scale: float) -> Any:
+    """The station config for a simulated deck run ``time_scale`` times faster than real time.
+
+    The drivers' heartbeat timeouts and the drive's watch on the station's heartbeat count data time, so at
+    x20 a 250 ms timeout is 12.5 ms of host time: any scheduling hiccup of a busy host would trip it (and
+    fault the simulated drive with EMCY 0x8130). As the load cells already do (station.hardware), each gets a
+    floor of SIM_HOST_FLOOR_S of host time; at time scale 1 nothing changes.
+    """
+    from dataclasses import replace
+
+    floor_ms = math.ceil(SIM_HOST_FLOOR_S * time_scale * 1000.0)
+    d, s = cfg.drive, cfg.safety
+    consumer_ms = min(max(d.consumer_timeout_ms, floor_ms + d.heartbeat_ms), 0xFFFF)  # 0x1016: 16-bit ms
+    if consumer_ms == d.consumer_timeout_ms and s.heartbeat_timeout_ms >= floor_ms:
+        return cfg
+    return replace(
+        cfg,
+        drive=replace(d, consumer_timeout_ms=consumer_ms),
+        safety=replace(s, heartbeat_timeout_ms=max(s.heartbeat_timeout_ms, floor_ms)),
+    )
 
 
 def inspection_config_from(cfg: Any) -> Any:
