@@ -33,6 +33,10 @@ from .vehicle import SpringTable, Vehicle, VehicleError
 
 Array = NDArray[np.float64]
 TILTED_GROUPS = ("tractor_rear", "trailer")
+# No road vehicle carries its CG above its legal height (4.3-4.6 m): a larger "height" means the tilt data show
+# something other than a body rolling on its wheels (a snap-through, a lift, a sliding load).
+MAX_PLAUSIBLE_CG_M = 4.5
+MIN_PLAUSIBLE_THRESHOLD_G = 0.02
 _AXLE_OF = {"front": 0, "tractor_rear": 1, "trailer": 2}
 SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1"})
 
@@ -533,6 +537,20 @@ def analyse(
         final_slopes = model_slopes([vehicle], thetas)[0]
     except (AnalysisError, VehicleError) as exc:
         return not_assessed(f"the roll model cannot represent this vehicle: {exc}", vclass, limit, notes=tuple(notes))
+    implausible = [
+        f"{k.replace('_', ' ')} apparent {z:.2f} m" for k, z in apparent.items() if not z < MAX_PLAUSIBLE_CG_M
+    ]
+    if not vehicle.ZS3 < MAX_PLAUSIBLE_CG_M:
+        implausible.append(f"model-consistent trailer {vehicle.ZS3:.2f} m")
+    if implausible:
+        return not_assessed(
+            f"the tilt data give CG heights no vehicle has ({', '.join(implausible)}; at most {MAX_PLAUSIBLE_CG_M} m):"
+            " the load transfer was not that of a body rolling on its wheels (snap-through, wheel lift or load"
+            " shift during the tilt)",
+            vclass,
+            limit,
+            notes=tuple(notes),
+        )
     for gname in TILTED_GROUPS:
         if gname not in cgs:
             continue
@@ -587,6 +605,14 @@ def analyse(
     if not math.isfinite(threshold):
         return not_assessed(
             "the roll model found no wheel lift for this vehicle (check the entries)", vclass, limit, notes=tuple(notes)
+        )
+    if not threshold > MIN_PLAUSIBLE_THRESHOLD_G:
+        return not_assessed(
+            f"the roll model finds this vehicle unstable at rest ({threshold:.3f} g): the entries or the tilt data"
+            " do not describe it",
+            vclass,
+            limit,
+            notes=tuple(notes),
         )
     a_rigid = float(a[1])
     o = 2

@@ -54,6 +54,11 @@ KEEP_TILT_ON = (TripCause.HIGH_SIDE_LOAD, TripCause.LIFT_PREDICTED, TripCause.CA
 KEEP_LOWERING_ON = (TripCause.LIFT_PREDICTED,)
 # ... but a vehicle whose load moved on the deck never passes: its PASS becomes REFER with this reason.
 NO_PASS_AFTER = {TripCause.CARGO_SHIFT: "the load shifted during the tilt: have it secured, then inspect again"}
+# A tilt the guard stopped because the high side had nearly unloaded is itself a measurement: the vehicle neared
+# wheel lift at that deck angle, so its threshold is about tan(angle) or less. Far below the limit (under half of
+# it) that decides the verdict whatever the model makes of the data.
+NEAR_LIFT_TRIPS = (TripCause.HIGH_SIDE_LOAD, TripCause.LIFT_PREDICTED)
+DECK_FAIL_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -681,6 +686,12 @@ class Inspection:
         get = result.get if isinstance(result, Mapping) else lambda k: getattr(result, k, None)
         v = get("verdict")
         self.verdict = str(getattr(v, "value", v) or "unknown")
+        deck_fail = self._deck_near_lift(get("limit_g") or getattr(get("limit"), "limit_g", None))
+        if deck_fail is not None:
+            model_says = get("reason") if get("assessed") is False else f"the analysis gave {self.verdict}"
+            self.verdict = "FAIL"
+            self.verdict_notes = [deck_fail, f"analysis: {model_says}"]
+            return
         if get("assessed") is False or self.verdict.upper() == "NOT_ASSESSED":
             self.verdict = NOT_ASSESSED
             self.not_assessed = [f"analysis: {get('reason') or 'the roll model does not cover this vehicle'}"]
@@ -689,6 +700,23 @@ class Inspection:
         if held and self.verdict.upper() == "PASS":
             self.verdict = "REFER"
             self.verdict_notes = [f"PASS withheld: {held[0]}"]
+
+    def _deck_near_lift(self, limit_g: float | None) -> str | None:
+        """The FAIL reason when a guard stopped a tilt near wheel lift at a deck angle far below the limit."""
+        if limit_g is None or not limit_g > 0:
+            return None
+        for g in self._groups:
+            if g.tilt is None or g.ended_by not in NEAR_LIFT_TRIPS or len(g.tilt) == 0:
+                continue
+            top_deg = max(g.tilt.theta_deg)
+            lift_g = math.tan(top_deg * DEG)
+            if lift_g < DECK_FAIL_FRACTION * limit_g:
+                return (
+                    f"the {GROUP_LABELS[g.name]} neared wheel lift on the deck: the guard stopped the tilt at"
+                    f" {top_deg:.1f} deg, a threshold of about {lift_g:.2f} g or less, against the {limit_g:.2f} g"
+                    " limit"
+                )
+        return None
 
     def action_ticket(self, cause: str) -> None:
         """The verdict is in; the ticket is written by submit_entries outside the locks."""

@@ -105,8 +105,11 @@ class TicketData:
         object.__setattr__(self, "verdict", v)
         if v in (Outcome.NOT_ASSESSED, Outcome.ABORTED) and not (self.reason and self.reason.strip()):
             raise TicketError(f"ticket: a {v.value} ticket must carry the reason")
+        # a FAIL the deck decided (the guard stopped the tilt near lift far below the limit) has no modelled
+        # threshold: its reason says what was measured instead
+        deck_fail = v is Outcome.FAIL and self.threshold_g is None and bool(self.reason and self.reason.strip())
         if v in (Outcome.PASS, Outcome.FAIL, Outcome.REFER):
-            needed = ("threshold_g", "threshold_lo_g", "threshold_hi_g", "limit_g")
+            needed = ("limit_g",) if deck_fail else ("threshold_g", "threshold_lo_g", "threshold_hi_g", "limit_g")
             missing = [n for n in needed if getattr(self, n) is None]
             if missing:
                 raise TicketError(f"ticket: a {v.value} verdict needs {', '.join(missing)}")

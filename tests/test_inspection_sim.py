@@ -185,8 +185,11 @@ def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, statio
             assert groups[gname]["tilt_samples"] > 300, gname
     # the verdict the scenario expects, from the real analysis, with its threshold and interval
     analysis = summary["analysis"]
-    lo, hi = analysis["interval_g"]
-    assert lo <= analysis["threshold_g"] <= hi
+    if analysis["assessed"]:
+        lo, hi = analysis["interval_g"]
+        assert lo <= analysis["threshold_g"] <= hi
+    else:  # the snap-through tilts: the deck's own measurement decides (test_threshold_is_a_physical_acceleration)
+        assert name == "lifts_below_max", analysis["reason"]
     assert summary["verdict"].upper() == scenario.expected_verdict, (summary["verdict"], analysis["threshold_g"])
     assert summary["not_assessed"] == []
     ticket = Path(summary["ticket_path"])
@@ -210,27 +213,21 @@ def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, statio
         assert noisy == [], noisy[:5]
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(
-            n,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="model.analysis: from the tilts a guard ended at a snap-through it infers a trailer CG so "
-                "high that the threshold comes out 0 g with an interval reaching below -0.3 g (true: 0.126 g)",
-            ),
-        )
-        if n == "lifts_below_max"
-        else n
-        for n in scenario_names()
-    ],
-)
+@pytest.mark.parametrize("name", scenario_names())
 def test_threshold_is_a_physical_acceleration(name: str, scenario_runs) -> None:  # type: ignore[no-untyped-def]
-    """The threshold and its 95% interval are lateral accelerations at which a wheel lifts: above zero."""
-    analysis = scenario_runs[name].result(timeout=SCENARIO_TIMEOUT_S)["summary"]["analysis"]
-    lo, hi = analysis["interval_g"]
-    assert 0 < lo <= analysis["threshold_g"] <= hi < 1.0, (lo, analysis["threshold_g"], hi)
+    """The threshold and its 95% interval are lateral accelerations at which a wheel lifts: above zero. Tilt data
+    that give no such vehicle (a snap-through before the guard stopped the tilt) are not assessed by the model,
+    with the reason, and a vehicle the guard stopped near lift far below the limit fails on the deck's word."""
+    summary = scenario_runs[name].result(timeout=SCENARIO_TIMEOUT_S)["summary"]
+    analysis = summary["analysis"]
+    if analysis["assessed"]:
+        lo, hi = analysis["interval_g"]
+        assert 0 < lo <= analysis["threshold_g"] <= hi < 1.0, (lo, analysis["threshold_g"], hi)
+        return
+    assert name == "lifts_below_max", analysis["reason"]
+    assert "CG heights no vehicle has" in analysis["reason"] or "unstable at rest" in analysis["reason"]
+    assert summary["verdict"] == "FAIL"
+    assert any("neared wheel lift on the deck" in n for n in summary.get("verdict_notes", []))
 
 
 CHILD = textwrap.dedent(
