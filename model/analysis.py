@@ -227,6 +227,24 @@ def limit_for(vehicle_class: str, thresholds: Mapping[str, Threshold] | None = N
     return table[vehicle_class]
 
 
+def recorded_thresholds(recording: Recording) -> dict[str, Threshold] | None:
+    """The limits the station applied, from the recording's station metadata ``thresholds``
+    ({class: {threshold_g, source}}), or None (the defaults) when the recording has none."""
+    table = recording.station.get("thresholds") if isinstance(recording.station, Mapping) else None
+    if not table:
+        return None
+    out: dict[str, Threshold] = {}
+    for name, t in table.items():
+        try:
+            g = float(t["threshold_g"])
+        except (KeyError, TypeError, ValueError):
+            raise AnalysisError(f"station.thresholds.{name}: needs a number threshold_g") from None
+        if not 0.0 < g < 1.5:
+            raise AnalysisError(f"station.thresholds.{name}.threshold_g = {g} is not a threshold in g")
+        out[str(name)] = Threshold(str(name), g, str(t.get("source") or "station configuration"))
+    return out
+
+
 def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "interval") -> str:
     """PASS when the lower bound reaches the limit, FAIL when the upper bound is below it, else REFER."""
     lo, hi = interval
@@ -479,7 +497,7 @@ def analyse(
     NOT_ASSESSED result with the reason; raises AnalysisError only for a malformed recording or class."""
     opts = options or AnalysisOptions()
     vclass = str(recording.inspection.get("vehicle_class", "general"))
-    limit = limit_for(vclass, thresholds)
+    limit = limit_for(vclass, thresholds if thresholds is not None else recorded_thresholds(recording))
     names = [g.name for g in recording.groups]
     for required in ("front", "tractor_rear", "trailer"):
         if required not in names:

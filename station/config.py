@@ -130,7 +130,9 @@ class Threshold:
 
 @dataclass(frozen=True)
 class VerdictConfig:
-    policy: str = "threshold"  # "threshold": fail below the class threshold at the lower confidence bound
+    # "threshold" (the only one): PASS when the lower 95% bound reaches the class threshold, FAIL when the upper
+    # bound is below it, otherwise REFER
+    policy: str = "threshold"
     confidence: float = 0.95
 
 

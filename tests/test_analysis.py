@@ -127,6 +127,21 @@ def test_interval_covers_the_truth_in_about_95_percent_of_trials() -> None:
     assert 0.92 * 400 <= covered <= 0.98 * 400
 
 
+def test_the_limits_the_station_applied_come_with_the_recording(truth: Vehicle) -> None:
+    """A station's configured thresholds travel in the recording (station.thresholds), so the verdict and a later
+    replay judge by the same limit; a malformed entry is an error, not a silent default."""
+    from dataclasses import replace
+
+    rec = simulate_recording(truth, ENTRIES, seed=7)
+    station = dict(rec.station, thresholds={"general": {"threshold_g": 0.55, "source": "test rule 7"}})
+    r = analyse(replace(rec, station=station), options=AnalysisOptions(mc_samples=40))
+    assert r.limit is not None and r.limit.limit_g == 0.55 and r.limit.source == "test rule 7"
+    assert r.verdict == "FAIL"  # both test vehicles are below 0.55 g
+    bad = dict(rec.station, thresholds={"general": {"source": "no number"}})
+    with pytest.raises(AnalysisError, match="threshold_g"):
+        analyse(replace(rec, station=bad), options=AnalysisOptions(mc_samples=40))
+
+
 def test_verdict_policy() -> None:
     assert verdict_for((0.36, 0.40), 0.35) == "PASS"
     assert verdict_for((0.30, 0.34), 0.35) == "FAIL"

@@ -241,7 +241,13 @@ def inspection_config_from(cfg: Any) -> Any:
         tilt_angle_rad=t.target_deg * DEG,
         tilt_rate_rad_s=t.rate_deg_s * DEG,
         hold_s=t.hold_s,
-        station={"id": cfg.station.id, "name": cfg.station.name, "software_version": _version()},
+        station={
+            "id": cfg.station.id,
+            "name": cfg.station.name,
+            "software_version": _version(),
+            # the limits this station applies, carried in the record so a replay judges by the same ones
+            "thresholds": {k: {"threshold_g": th.threshold_g, "source": th.source} for k, th in cfg.thresholds.items()},
+        },
         safety=safety,
     )
 
