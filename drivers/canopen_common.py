@@ -200,8 +200,25 @@ class CanopenDevice:
         self._fault = False
         self._stop = threading.Event()
         self._watchdog: threading.Thread | None = None
+        self._subscriptions: list[tuple[int, Any]] = []
+        self._sample_counter: int | None = None
         self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
+
+    def _subscribe(self, cob_id: int, callback: Any) -> None:
+        """Receive frames of ``cob_id``; dropped again by close()."""
+        self.network.subscribe(cob_id, callback)
+        self._subscriptions.append((cob_id, callback))
+
+    def _track_counter(self, counter: int) -> None:
+        """Count lost and reordered samples from the device's 16-bit sample counter."""
+        if self._sample_counter is not None:
+            d = counter_delta(self._sample_counter, counter)
+            if d > 1:
+                self.count("lost_samples", d - 1)
+            elif d <= 0:
+                self.count("reordered_samples")
+        self._sample_counter = counter
 
     # ---- errors -------------------------------------------------------------------------------------------
     def add_error_listener(self, callback: ErrorListener) -> None:
@@ -359,7 +376,9 @@ class CanopenDevice:
             del self.network[self.node_id]
 
     def _unsubscribe(self) -> None:
-        """Hook for subclasses to drop their PDO subscriptions."""
+        for cob_id, callback in self._subscriptions:
+            self.network.unsubscribe(cob_id, callback)
+        self._subscriptions.clear()
 
 
 def _is_compound(node: canopen.RemoteNode, index: int) -> bool:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import canopen
 
-from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp, counter_delta
+from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp
 from drivers.errors import DeviceFault, ProtocolError
 
 logger = logging.getLogger(__name__)
@@ -65,16 +65,12 @@ class Inclinometer(CanopenDevice):
         self.max_step_rad = max_step_rad
         self._reading: AngleReading | None = None
         self._listeners: list[AngleListener] = []
-        self._counter: int | None = None
         self._same = 0
         self._stuck = False
         self._sensor_fault = False
         self._skip_step_check = False
-        network.subscribe(0x180 + node_id, self._on_tpdo1)
+        self._subscribe(0x180 + node_id, self._on_tpdo1)
         self._start_supervision()
-
-    def _unsubscribe(self) -> None:
-        self.network.unsubscribe(0x180 + self.node_id, self._on_tpdo1)
 
     def configure(self) -> None:
         """SDO set-up (heartbeat producer time, resolution 0.001 deg), then NMT start and wait for heartbeat."""
@@ -98,13 +94,7 @@ class Inclinometer(CanopenDevice):
         raw, counter, status = _TPDO1.unpack(bytes(data))
         now = self.clock.now_s()
         prev = self._reading
-        if self._counter is not None:
-            d = counter_delta(self._counter, counter)
-            if d > 1:
-                self.count("lost_samples", d - 1)
-            elif d <= 0:
-                self.count("reordered_samples")
-        self._counter = counter
+        self._track_counter(counter)
         reading = AngleReading(raw * RAD_PER_UNIT, raw, bool(status & STATUS_SENSOR_FAULT), Stamp(counter, now))
         self._check(prev, reading)
         self._reading = reading

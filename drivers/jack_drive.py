@@ -18,7 +18,7 @@ from pathlib import Path
 
 import canopen
 
-from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp, counter_delta
+from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp
 from drivers.errors import ConfigurationError, DeviceFault, DeviceTimeout
 
 logger = logging.getLogger(__name__)
@@ -121,15 +121,14 @@ class JackDrive(CanopenDevice):
         self._cond = threading.Condition()
         self._statusword: int | None = None
         self._position_raw = 0
-        self._counter: int | None = None
         self._status: DriveStatus | None = None
         self._listeners: list[StatusListener] = []
         self._controlword = 0
         self._target_raw = 0
         self._was_fault = False
         self._sent: list[tuple[int, int]] = []  # (controlword, target raw) history for diagnostics
-        network.subscribe(0x180 + node_id, self._on_tpdo1)
-        network.subscribe(0x280 + node_id, self._on_tpdo2)
+        self._subscribe(0x180 + node_id, self._on_tpdo1)
+        self._subscribe(0x280 + node_id, self._on_tpdo2)
         self._start_supervision()
 
     def _send_master_heartbeat(self) -> None:
@@ -147,8 +146,7 @@ class JackDrive(CanopenDevice):
 
     def _unsubscribe(self) -> None:
         self._master_hb_on = False
-        self.network.unsubscribe(0x180 + self.node_id, self._on_tpdo1)
-        self.network.unsubscribe(0x280 + self.node_id, self._on_tpdo2)
+        super()._unsubscribe()
 
     # ---- configuration -------------------------------------------------------------------------------------
     def configure(self) -> None:
@@ -168,13 +166,7 @@ class JackDrive(CanopenDevice):
             self.count("bad_frames")
             return
         sw, pos, counter = _TPDO1.unpack(bytes(data))
-        if self._counter is not None:
-            d = counter_delta(self._counter, counter)
-            if d > 1:
-                self.count("lost_samples", d - 1)
-            elif d <= 0:
-                self.count("reordered_samples")
-        self._counter = counter
+        self._track_counter(counter)
         state = state_from_statusword(sw)
         with self._cond:
             self._statusword = sw
@@ -200,7 +192,7 @@ class JackDrive(CanopenDevice):
             lower_limit=bool(di & DI_LOWER_LIMIT),
             upper_limit=bool(di & DI_UPPER_LIMIT),
             internal_limit=bool(sw & SW_INTERNAL_LIMIT),
-            stamp=Stamp(self._counter or 0, self.clock.now_s()),
+            stamp=Stamp(self._sample_counter or 0, self.clock.now_s()),
         )
         self._status = st
         for cb in list(self._listeners):

@@ -198,12 +198,8 @@ class SwitchStrip(CanopenDevice):
         self._contact_listeners: list[ContactListener] = []
         self._by_cob = {p.cob_id: p for p in self._layouts}
         for p in self._layouts:
-            network.subscribe(p.cob_id, self._on_tpdo)
+            self._subscribe(p.cob_id, self._on_tpdo)
         self._start_supervision()
-
-    def _unsubscribe(self) -> None:
-        for p in self._layouts:
-            self.network.unsubscribe(p.cob_id, self._on_tpdo)
 
     # ---- set-up --------------------------------------------------------------------------------------------
     def configure(self) -> None:

@@ -227,10 +227,23 @@ def limit_for(vehicle_class: str, thresholds: Mapping[str, Threshold] | None = N
     return table[vehicle_class]
 
 
+def _implausible_cg(
+    heights: Sequence[str], vehicle_class: str, limit: Threshold, notes: Sequence[str]
+) -> AnalysisResult:
+    return not_assessed(
+        f"the tilt data give CG heights no vehicle has ({', '.join(heights)}; at most {MAX_PLAUSIBLE_CG_M} m):"
+        " the load transfer was not that of a body rolling on its wheels (snap-through, wheel lift or load"
+        " shift during the tilt)",
+        vehicle_class,
+        limit,
+        notes=tuple(notes),
+    )
+
+
 def recorded_thresholds(recording: Recording) -> dict[str, Threshold] | None:
     """The limits the station applied, from the recording's station metadata ``thresholds``
     ({class: {threshold_g, source}}), or None (the defaults) when the recording has none."""
-    table = recording.station.get("thresholds") if isinstance(recording.station, Mapping) else None
+    table = recording.station.get("thresholds")
     if not table:
         return None
     out: dict[str, Threshold] = {}
@@ -528,6 +541,11 @@ def analyse(
             notes=tuple(notes),
         )
     apparent = {k: c.best.z_m for k, c in cgs.items()}
+    implausible = [
+        f"{k.replace('_', ' ')} apparent {z:.2f} m" for k, z in apparent.items() if not z < MAX_PLAUSIBLE_CG_M
+    ]
+    if implausible:  # before estimating and inverting anything from them
+        return _implausible_cg(implausible, vclass, limit, notes)
     try:
         est = estimate_vehicle(
             recording.groups,
@@ -555,20 +573,8 @@ def analyse(
         final_slopes = model_slopes([vehicle], thetas)[0]
     except (AnalysisError, VehicleError) as exc:
         return not_assessed(f"the roll model cannot represent this vehicle: {exc}", vclass, limit, notes=tuple(notes))
-    implausible = [
-        f"{k.replace('_', ' ')} apparent {z:.2f} m" for k, z in apparent.items() if not z < MAX_PLAUSIBLE_CG_M
-    ]
     if not vehicle.ZS3 < MAX_PLAUSIBLE_CG_M:
-        implausible.append(f"model-consistent trailer {vehicle.ZS3:.2f} m")
-    if implausible:
-        return not_assessed(
-            f"the tilt data give CG heights no vehicle has ({', '.join(implausible)}; at most {MAX_PLAUSIBLE_CG_M} m):"
-            " the load transfer was not that of a body rolling on its wheels (snap-through, wheel lift or load"
-            " shift during the tilt)",
-            vclass,
-            limit,
-            notes=tuple(notes),
-        )
+        return _implausible_cg([f"model-consistent trailer {vehicle.ZS3:.2f} m"], vclass, limit, notes)
     for gname in TILTED_GROUPS:
         if gname not in cgs:
             continue

@@ -29,16 +29,16 @@ def overturning_heights(v: Vehicle) -> tuple[float, float, float]:
     return m1, m2, m3
 
 
+def restoring_moments(v: Vehicle) -> tuple[float, float, float]:
+    """Each axle group's load times its effective arm about its outside tyres (the rigid restoring moment)."""
+    loads = (v.WAXL1, v.WAXL2, v.WAXL3)
+    arms = (effective_half_track(v.T1, v.A1), effective_half_track(v.T2, v.A2), effective_half_track(v.T3, v.A3))
+    return tuple(w * d for w, d in zip(loads, arms, strict=True))  # type: ignore[return-value]
+
+
 def rigid_axle_thresholds(v: Vehicle) -> tuple[float, float, float]:
     """Lateral acceleration (g) at which each axle group's inside wheels lift, rigid vehicle, hinged joints."""
-    m = overturning_heights(v)
-    loads = (v.WAXL1, v.WAXL2, v.WAXL3)
-    arms = (
-        effective_half_track(v.T1, v.A1),
-        effective_half_track(v.T2, v.A2),
-        effective_half_track(v.T3, v.A3),
-    )
-    return tuple(w * d / mi for w, d, mi in zip(loads, arms, m, strict=True))  # type: ignore[return-value]
+    return tuple(r / m for r, m in zip(restoring_moments(v), overturning_heights(v), strict=True))  # type: ignore[return-value]
 
 
 def rigid_threshold(v: Vehicle) -> tuple[float, int]:
@@ -51,10 +51,4 @@ def rigid_threshold(v: Vehicle) -> tuple[float, int]:
 def coupled_rigid_threshold(v: Vehicle) -> float:
     """Lateral acceleration (g) at which the rigid vehicle, with every joint locked, would tip as one body:
     sum of the axles' restoring moments over the total overturning moment. An upper bound of the threshold."""
-    m = overturning_heights(v)
-    arms = (
-        effective_half_track(v.T1, v.A1),
-        effective_half_track(v.T2, v.A2),
-        effective_half_track(v.T3, v.A3),
-    )
-    return sum(w * d for w, d in zip((v.WAXL1, v.WAXL2, v.WAXL3), arms, strict=True)) / sum(m)
+    return sum(restoring_moments(v)) / sum(overturning_heights(v))

@@ -473,13 +473,13 @@ def first_lift_many(
     bound = np.array([coupled_rigid_threshold(v) for v in vehicles])
     for i in np.flatnonzero(~converged | ~(ay <= 1.02 * bound)):
         ay[i], roll[i], axle[i], converged[i] = math.nan, math.nan, 0, False
-        for step in (DEFAULT_STEP_DEG, DEFAULT_STEP_DEG / 5):
+        for path_step_deg in (DEFAULT_STEP_DEG, DEFAULT_STEP_DEG / 5):
             try:
-                res = solve_exact(vehicles[int(i)], step)
+                res = solve_exact(vehicles[int(i)], path_step_deg)
             except SolverError:
                 continue
             lift = res.first_wheel_lift
-            a = lift.ay_g if lift is not None and lift.ay_g <= res.max_ay_g + 1e-9 else res.max_ay_g
+            a = lift.ay_g if lift is not None else res.max_ay_g
             if a <= 1.02 * bound[i]:
                 ay[i], converged[i] = a, True
                 roll[i] = lift.trailer_roll_rad if lift is not None else res.max_ay_trailer_roll_rad

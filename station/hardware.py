@@ -27,6 +27,9 @@ from drivers.switch_strip import SwitchStrip
 from station.config import StationConfig
 
 logger = logging.getLogger(__name__)
+# host seconds a data-time watchdog of the simulated deck allows at least: a pseudo-terminal's or a busy
+# process's latency spikes past 100 ms under load
+SIM_HOST_FLOOR_S = 0.25
 
 
 class HardwareError(RuntimeError):
@@ -229,8 +232,7 @@ def build_hardware(
             ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
             full_scale_n=lc.full_scale_n,
             time_scale=scale,
-            # a pseudo-terminal's latency spikes past 100 ms under load: host-time floor on the simulated deck only
-            min_host_timeout_s=0.25 if deck is not None else 0.0,
+            min_host_timeout_s=SIM_HOST_FLOOR_S if deck is not None else 0.0,
         )
         hw = DeckHardware(drive, incl, strip, loadcells, DeckKinematics(deck_geometry(config)), clock, network, deck)
         hw._serial = port

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import math
 import struct
-import uuid
 from collections.abc import Iterator
 
-import can
 import canopen
 import pytest
 
@@ -15,23 +13,15 @@ from drivers.errors import DeviceError, DeviceFault, HeartbeatLost
 from drivers.inclinometer import Inclinometer
 from sim.deck import SimDeck, SimDeckConfig
 from sim.faults import Fault, FaultKind
-from tests.test_jack_drive import ScriptedPeer
+from tests.test_jack_drive import ScriptedPeer, scripted_network
 
 
 @pytest.fixture
 def scripted() -> Iterator[tuple[Inclinometer, ScriptedPeer]]:
-    channel = f"test-incl-{uuid.uuid4().hex}"
-    peer = ScriptedPeer(channel)
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    net = canopen.Network(bus)
-    net.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
-    net.connect()
-    incl = Inclinometer(net, 16, stuck_samples=5)
-    yield incl, peer
-    incl.close()
-    net.disconnect()
-    peer.close()
-    assert not peer.unexpected and not peer.script
+    with scripted_network("incl") as (net, peer):
+        incl = Inclinometer(net, 16, stuck_samples=5)
+        yield incl, peer
+        incl.close()
 
 
 def _tpdo(raw: int, counter: int, status: int = 0) -> bytes:

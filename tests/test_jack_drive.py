@@ -8,6 +8,7 @@ import threading
 import uuid
 from collections import deque
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import can
 import canopen
@@ -69,21 +70,31 @@ def rpdo(cw: int, target_um_s: int = 0) -> Frame:
     return (0x205, struct.pack("<Hi", cw, target_um_s))
 
 
-@pytest.fixture
-def scripted() -> Iterator[tuple[JackDrive, ScriptedPeer]]:
-    channel = f"test-drive-{uuid.uuid4().hex}"
+@contextmanager
+def scripted_network(name: str) -> Iterator[tuple[canopen.Network, ScriptedPeer]]:
+    """A canopen Network and a ScriptedPeer on a fresh virtual channel; on exit every scripted frame must have
+    been sent and nothing else."""
+    channel = f"test-{name}-{uuid.uuid4().hex}"
     peer = ScriptedPeer(channel)
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     net = canopen.Network(bus)
     net.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
     net.connect()
-    drive = JackDrive(net, 5, state_timeout_s=2.0)
-    yield drive, peer
-    drive.close()
-    net.disconnect()
-    peer.close()
+    try:
+        yield net, peer
+    finally:
+        net.disconnect()
+        peer.close()
     assert not peer.unexpected, f"frames sent that the script did not expect: {peer.unexpected}"
     assert not peer.script, f"expected frames never sent: {list(peer.script)}"
+
+
+@pytest.fixture
+def scripted() -> Iterator[tuple[JackDrive, ScriptedPeer]]:
+    with scripted_network("drive") as (net, peer):
+        drive = JackDrive(net, 5, state_timeout_s=2.0)
+        yield drive, peer
+        drive.close()
 
 
 def _enable(drive: JackDrive, peer: ScriptedPeer) -> None:

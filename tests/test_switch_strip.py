@@ -51,22 +51,22 @@ def channel() -> str:
     return f"strip-{uuid.uuid4().hex}"
 
 
-@pytest.fixture
-def host_network(channel: str) -> Iterator[canopen.Network]:
+def _network(channel: str) -> Iterator[canopen.Network]:
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
     net.NOTIFIER_CYCLE = 0.05  # a quick teardown
     net.connect()
     yield net
     net.disconnect()
+
+
+@pytest.fixture
+def host_network(channel: str) -> Iterator[canopen.Network]:
+    yield from _network(channel)
 
 
 @pytest.fixture
 def deck_network(channel: str) -> Iterator[canopen.Network]:
-    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    net.NOTIFIER_CYCLE = 0.05  # a quick teardown
-    net.connect()
-    yield net
-    net.disconnect()
+    yield from _network(channel)
 
 
 @pytest.fixture

@@ -18,6 +18,7 @@ from typing import Any
 
 from model.units import DEG
 from station.errors import InputError
+from station.hardware import SIM_HOST_FLOOR_S
 
 HELP = "run an inspection headless (on the simulated deck with --sim --scenario NAME --auto)"
 log = logging.getLogger(__name__)
@@ -193,9 +194,6 @@ def _tilt_sim_deck(deck: Any, angle_rad: float) -> None:
     world = deck.world
     world.deck_angle_rad = deck.jack.angle_rad
     world.inclinometer_element_rad = world.deck_angle_rad + world.mount.offset_rad
-
-
-SIM_HOST_FLOOR_S = 0.25  # host seconds a data-time watchdog of the simulated deck allows at least
 
 
 def sim_watchdog_floors(cfg: Any, time_scale: float) -> Any:
