@@ -165,12 +165,15 @@ class ResultScreen(Screen[None]):
 
     def set_message(self, text: str) -> None:
         self._message = text
-        if self.is_mounted:
-            self.query_one("#result-message", Static).update(text)
+        for w in self.query("#result-message").results(Static):  # none before compose: on_mount shows it
+            w.update(text)
 
     def _draw(self) -> None:
+        plots = list(self.query("#result-plot").results(PlotextPlot))
+        if not plots:  # mounted but not composed yet: on_mount draws
+            return
         r = self.result
-        plot = self.query_one("#result-plot", PlotextPlot)
+        plot = plots[0]
         if r is None:
             self.query_one("#result-summary", Static).update("No result yet: finish an inspection first.")
             for wid in ("#result-bar", "#result-cg", "#result-tornado", "#result-would"):
