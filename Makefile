@@ -14,8 +14,12 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install -q -c requirements.lock -e '.[test]'
 	touch $(STAMP)
 
+# the console on the simulated deck: it asks which vehicle (scenario) drives on, the default leads to a ticket.
+# DB / RUN_ARGS let a script keep its files elsewhere (scripts/tmux_inspection.sh).
+DB       ?= station-log.sqlite
+RUN_ARGS ?=
 run: venv
-	$(VENV)/bin/station console --sim --db station-log.sqlite
+	$(VENV)/bin/station console --sim --db $(DB) $(RUN_ARGS)
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -17,7 +17,7 @@ import numpy as np
 
 from model.analysis import AnalysisOptions, _group_cg, analyse, invert_zs3
 from model.recording import OperatorEntries
-from model.rollover import first_lift_many, solve_exact, solve_incremental
+from model.rollover import DEFAULT_STEP_DEG, first_lift_many, solve_exact, solve_incremental
 from model.suspensions import load_suspension_catalog
 from model.synthetic import SensorErrors, roll_gradient_deg_per_g, simulate_recording
 from model.units import DEG
@@ -48,6 +48,30 @@ def _vehicle(name: str) -> Vehicle:
     return load_vehicle_toml(ROOT / "config" / "vehicles" / f"{name}.toml")
 
 
+def _fold_set(n: int) -> list[Vehicle]:
+    """The two fold regressions (tests/data) with every input perturbed by up to +/-3%: paths with folds."""
+    from model.vehicle import SCALAR_FIELDS, VehicleError
+
+    bases = [load_vehicle_toml(ROOT / "tests" / "data" / f"fold-lash-{k}.toml") for k in "ab"]
+    rng = np.random.default_rng(1)
+    out: list[Vehicle] = []
+    while len(out) < n:
+        b = bases[len(out) % 2]
+        ch: dict[str, object] = {f: getattr(b, f) * (1 + 0.03 * rng.uniform(-1, 1)) for f in SCALAR_FIELDS}
+        ch.update(NA2=b.NA2, NA3=b.NA3)
+        try:
+            out.append(b.with_values(**ch))
+        except VehicleError:
+            continue
+    return out
+
+
+def _rate(vs: list[Vehicle]) -> float:
+    t0 = time.perf_counter()
+    first_lift_many(vs)
+    return len(vs) / (time.perf_counter() - t0)
+
+
 def speed() -> None:
     t1 = _vehicle("test1")
     exact = _median_ms(lambda: solve_exact(t1), 30)
@@ -57,14 +81,14 @@ def speed() -> None:
         t1.with_values(ZS3=t1.ZS3 * (1 + 0.05 * rng.standard_normal()), T3=t1.T3 * (1 + 0.01 * rng.standard_normal()))
         for _ in range(1000)
     ]
-    t0 = time.perf_counter()
-    first_lift_many(vs)
-    rate = 1000 / (time.perf_counter() - t0)
-    print("| solver (Test #1) | measured | target |")
+    rate = _rate(vs)
+    folds = _rate(_fold_set(200))
+    print("| solver (Test #1; arclength continuation, report conventions) | measured | target |")
     print("|---|---:|---:|")
-    print(f"| exact to instability, step 0.25 deg, median | {exact:.1f} ms | <= 20 ms |")
-    print(f"| incremental, step 0.1 deg, median | {inc:.1f} ms | <= 20 ms |")
-    print(f"| batch first wheel lift, 1000 perturbed vehicles | {rate:.0f} vehicles/s | >= 1000 /s |")
+    print(f"| exact to instability, default step {DEFAULT_STEP_DEG:g} deg, median | {exact:.1f} ms | <= 5 ms |")
+    print(f"| incremental, step 0.1 deg, median | {inc:.1f} ms | - |")
+    print(f"| batch first wheel lift, 1000 perturbed Test #1 | {rate:.0f} vehicles/s | >= 5000 /s |")
+    print(f"| batch first wheel lift, 200 perturbed fold regressions | {folds:.0f} vehicles/s | - |")
     print()
 
 

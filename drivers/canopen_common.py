@@ -348,6 +348,11 @@ class CanopenDevice:
         """NMT start remote node (OPERATIONAL)."""
         self.network.send_message(0x000, bytes([0x01, self.node_id]))
 
+    def nmt_stop(self) -> None:
+        """NMT stop remote node (STOPPED): a CiA 402 drive leaves OPERATIONAL and runs its abort-connection
+        reaction (0x6007); the frame needs nothing from the device's own transmitter."""
+        self.network.send_message(0x000, bytes([0x02, self.node_id]))
+
     # ---- health -------------------------------------------------------------------------------------------
     def health(self) -> DeviceHealth:
         now = self.clock.now_s()

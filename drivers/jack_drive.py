@@ -18,7 +18,7 @@ from pathlib import Path
 
 import canopen
 
-from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp
+from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp, describe_emcy
 from drivers.errors import ConfigurationError, DeviceFault, DeviceTimeout
 
 logger = logging.getLogger(__name__)
@@ -54,6 +54,13 @@ DI_UPPER_LIMIT = 1 << 1
 _TPDO1 = struct.Struct("<HiH")
 _TPDO2 = struct.Struct("<iI")
 _RPDO1 = struct.Struct("<Hi")
+
+
+def consumer_entry(node_id: int, timeout_ms: int) -> int:
+    """The 0x1016:n entry: node id in bits 16-23, timeout in ms in bits 0-15 (values outside are refused)."""
+    if not (1 <= node_id <= 127 and 1 <= timeout_ms <= 0xFFFF):
+        raise ConfigurationError("drive", f"heartbeat consumer node {node_id} / {timeout_ms} ms is out of range")
+    return ((node_id & 0x7F) << 16) | (timeout_ms & 0xFFFF)
 
 
 def state_from_statusword(statusword: int) -> str:
@@ -108,6 +115,12 @@ class JackDrive(CanopenDevice):
         super().__init__(network, node_id, "drive", eds_path, clock, heartbeat_timeout_s)
         if master_node_id is not None and not (1 <= master_node_id <= 127 and master_node_id != node_id):
             raise ConfigurationError("drive", f"master node id {master_node_id} must be 1..127 and not the drive's")
+        if not (isinstance(consumer_timeout_ms, int) and 1 <= consumer_timeout_ms <= 0xFFFF):
+            raise ConfigurationError(
+                "drive",
+                f"consumer timeout {consumer_timeout_ms!r} ms does not fit 0x1016 (16 bits: 1..65535 ms)",
+                "set [drive] consumer_timeout_ms to a few heartbeat periods (default 300)",
+            )
         self.master_node_id = master_node_id
         self.master_heartbeat_ms = master_heartbeat_ms
         self.consumer_timeout_ms = consumer_timeout_ms
@@ -141,8 +154,19 @@ class JackDrive(CanopenDevice):
             self._send_master_heartbeat()
 
     def stop_master_heartbeat(self) -> None:
-        """Stop producing the station's heartbeat (the drive's consumer then faults: for tests and shutdown)."""
+        """Stop producing the station's heartbeat: the drive's consumer watchdog (0x1016) faults it within
+        ``consumer_timeout_ms``. A safe-stop channel that needs nothing from the drive's transmitter."""
         self._master_hb_on = False
+
+    def start_master_heartbeat(self) -> None:
+        """Produce the station's heartbeat again (after a safe stop, before the fault reset)."""
+        if self.master_node_id is not None:
+            self._master_hb_on = True
+            self._send_master_heartbeat()
+
+    @property
+    def master_heartbeat_on(self) -> bool:
+        return self._master_hb_on
 
     def _unsubscribe(self) -> None:
         self._master_hb_on = False
@@ -156,7 +180,7 @@ class JackDrive(CanopenDevice):
         if self.master_node_id is not None:
             self._master_hb_on = True
             self._send_master_heartbeat()
-            self.sdo_write(0x1016, (self.master_node_id << 16) | self.consumer_timeout_ms, 1)
+            self.sdo_write(0x1016, consumer_entry(self.master_node_id, self.consumer_timeout_ms), 1)
         self.nmt_start()
         self.wait_for_heartbeat(max(1.0, 5 * self.heartbeat_ms / 1000.0))
 
@@ -281,6 +305,11 @@ class JackDrive(CanopenDevice):
         self._send(CW_DISABLE_VOLTAGE, 0)
         self._fault = False
         self._was_fault = False
+
+    def last_emcy(self) -> str | None:
+        """The drive's last EMCY error as text ('EMCY 0x2310 (current)'), None when it sent none."""
+        codes = [e.code for e in list(self.node.emcy.log) if e.code & 0xFF00]
+        return describe_emcy(codes[-1]) if codes else None
 
     @property
     def sent_controlwords(self) -> list[int]:

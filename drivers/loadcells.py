@@ -44,6 +44,11 @@ DEFAULT_NOISE_LIMIT_FRACTION = 1e-3  # median |second difference| above this fra
 ERROR_WINDOW_S = 1.0  # data time during which a CRC error or lost frame stays reported in health
 NOISE_WINDOW = 5  # samples in the median; a single step (two large second differences) does not trip it
 MIN_STALE_PERIODS = 3
+# Frames the counter check dropped (out of order, or a jump the elapsed host time cannot explain) that follow one
+# another in sequence this many times are the stream itself: resynchronise on them (a rogue CRC-valid frame or
+# a restarted indicator must not blind the cells until the counter wraps).
+RESYNC_FRAMES = 3
+JUMP_SLACK_S = 1.0  # a forward counter jump may exceed the elapsed data time by this much (s)
 RATE_MIN_HZ, RATE_MAX_HZ = 1, 200
 READ_TIMEOUT_S = 0.05
 
@@ -112,7 +117,7 @@ class PadLoads:
 
     device_t_s: sequence counter / rate, unwrapped across counter wrap, from the first frame seen (s).
     host_t_s: the driver clock (time.monotonic by default) when the frame was decoded (s).
-    channels_n: the raw indicator channels 0..3 in N. overload/fault: per pad, in PAD_NAMES order.
+    channels_n: the raw indicator channels 0..3 in N. overload/fault/noisy: per pad, in PAD_NAMES order.
     """
 
     seq: int
@@ -126,6 +131,7 @@ class PadLoads:
     overload: tuple[bool, bool, bool, bool]
     fault: tuple[bool, bool, bool, bool]
     motion: bool
+    noisy: tuple[bool, bool, bool, bool] = (False, False, False, False)  # the channel's noise detector, per pad
 
     @property
     def high_n(self) -> float:
@@ -165,6 +171,8 @@ class LoadCellCounters:
     lost_frames: int = 0
     duplicate_frames: int = 0
     reordered_frames: int = 0
+    implausible_jumps: int = 0  # counter jumps ahead of the elapsed time: the frame is dropped
+    resyncs: int = 0  # the counter check resynchronised on the incoming stream
     dropouts: int = 0  # gaps of at least the stale time, seen when frames resume
     stale_events: int = 0
     overload_events: int = 0
@@ -293,6 +301,8 @@ class LoadCells:
         self._stop = threading.Event()
         # sequence / time state
         self._last_seq: int | None = None
+        self._dropped_seq: int | None = None  # the last frame the counter check dropped, and how many in a row
+        self._dropped_run = 0
         self._device_t_s = 0.0
         self._rate_hz: int | None = None
         self._last_host_t: float | None = None
@@ -372,10 +382,19 @@ class LoadCells:
                 if d == 0:
                     c.duplicate_frames += 1
                     return
-                if d >= SEQ_MODULO // 2:
-                    c.reordered_frames += 1
-                    log.debug("load-cell frame %d arrived after %d: dropped", fr.seq, self._last_seq)
-                    return
+                last_host = self._last_host_t if self._last_host_t is not None else host_t
+                elapsed_s = (host_t - last_host) * self.time_scale
+                jump = 1 < d < SEQ_MODULO // 2 and d / fr.rate_hz > elapsed_s + JUMP_SLACK_S
+                if d >= SEQ_MODULO // 2 or jump:
+                    if not self._resync(fr.seq):
+                        if jump:
+                            c.implausible_jumps += 1
+                            log.debug("load-cell frame %d jumps %d ahead of %d: dropped", fr.seq, d, self._last_seq)
+                        else:
+                            c.reordered_frames += 1
+                            log.debug("load-cell frame %d arrived after %d: dropped", fr.seq, self._last_seq)
+                        return
+                    d = 1  # resynchronised: this frame follows the stream it belongs to
                 if d > 1:
                     c.lost_frames += d - 1
                     self._last_loss_host_t = host_t
@@ -385,6 +404,7 @@ class LoadCells:
                         log.warning("load cells: %d frames (%.3f s) missing before seq %d", d - 1, gap_s, fr.seq)
                 self._device_t_s += d / fr.rate_hz
             self._last_seq = fr.seq
+            self._dropped_seq, self._dropped_run = None, 0
             self._rate_hz = fr.rate_hz
             self._last_host_t = host_t
             self._stale = False
@@ -452,6 +472,12 @@ class LoadCells:
                     bool(fr.fault_mask >> m[3] & 1),
                 ),
                 motion=fr.motion,
+                noisy=(
+                    self._watch[m[0]].noisy,
+                    self._watch[m[1]].noisy,
+                    self._watch[m[2]].noisy,
+                    self._watch[m[3]].noisy,
+                ),
             )
             self._last = sample
             listeners = tuple(self._listeners)
@@ -472,6 +498,20 @@ class LoadCells:
             return
         slot[1].append(fr)
         slot[0].set()
+
+    def _resync(self, seq: int) -> bool:
+        """Count a dropped frame; True once RESYNC_FRAMES dropped frames in a row follow one another in
+        sequence (the stream really is there: take it up from this frame). Call with the lock held."""
+        if self._dropped_seq is not None and (seq - self._dropped_seq) % SEQ_MODULO == 1:
+            self._dropped_run += 1
+        else:
+            self._dropped_run = 1
+        self._dropped_seq = seq
+        if self._dropped_run < RESYNC_FRAMES:
+            return False
+        self.counters.resyncs += 1
+        log.warning("load cells: frame counter resynchronised at %d (was %s)", seq, self._last_seq)
+        return True
 
     def _stale_limit_s(self, rate_hz: int) -> float:
         return max(self.stale_after_s, MIN_STALE_PERIODS / rate_hz)

@@ -15,15 +15,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import rollmodel as rm
-from .cg import CgAnalysis, CgError, CgOptions, analyse_tilt, vi_xy
+from .cg import RECOMMENDED_METHOD, CgAnalysis, CgError, CgOptions, analyse_tilt, vi_xy
 from .estimate import EstimatedVehicle, EstimationError, estimate_vehicle
+from .inputs import UserInputError, number
 from .precision import Precision
 from .recording import GroupRecord, Recording
 from .rollover import first_lift_many
@@ -37,8 +38,10 @@ TILTED_GROUPS = ("tractor_rear", "trailer")
 # something other than a body rolling on its wheels (a snap-through, a lift, a sliding load).
 MAX_PLAUSIBLE_CG_M = 4.5
 MIN_PLAUSIBLE_THRESHOLD_G = 0.02
+THRESHOLD_RANGE_G = (0.1, 1.0)  # a class limit, as station/config.py allows it
+MAX_PAD_TARE_N = 1.0e6
 _AXLE_OF = {"front": 0, "tractor_rear": 1, "trailer": 2}
-SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1"})
+SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1", "fifth_wheel_rear_share"})
 
 
 @dataclass(frozen=True)
@@ -68,12 +71,77 @@ class AnalysisOptions:
     policy: str = "interval"  # PASS if lower bound >= limit, FAIL if upper bound < limit, else REFER
     trailer_tare_sprung_kg: float = 5500.0  # empty trailer sprung mass, for the load-height equivalent
     invert: bool = True  # False: give the apparent height to the model (the report's way), for comparison
+    conventions: str | None = None  # the roll model's (model.rollmodel.CONVENTIONS); None: the recording's, else report
 
 
-class AnalysisError(ValueError):
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
+class AnalysisError(UserInputError):
+    """A recording or a class that the analysis cannot take; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class MeasuredSlope:
+    """One tilted group's load-transfer slope d[H0/W - H/(W cos)]/d tan(theta) (dimensionless, = Z/T) as the
+    inversion uses it, with its standard error and what the two passes said."""
+
+    value: float
+    se: float  # noise and pass disagreement together
+    source: str  # "up" | "down" | "both" (pooled, one pass only)
+    up: float | None = None
+    down: float | None = None
+    noise_se: float = 0.0  # of the up - down difference, from the fits' residuals
+    lag_deg: float | None = None  # inclinometer lag the passes' intercepts imply (offset at the ramp rate), deg
+
+    @property
+    def disagreement_rel(self) -> float:
+        if self.up is None or self.down is None or self.value == 0:
+            return 0.0
+        return (self.up - self.down) / abs(self.value)
+
+    @property
+    def passes_disagree(self) -> bool:
+        """True when the passes differ by more than their noise explains (3 sigma) and by more than 1%."""
+        if self.up is None or self.down is None:
+            return False
+        diff = abs(self.up - self.down)
+        return diff > 3.0 * self.noise_se and diff > 0.01 * abs(self.value)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "value": self.value,
+            "se": self.se,
+            "source": self.source,
+            "up": _num(self.up),
+            "down": _num(self.down),
+            "noise_se": self.noise_se,
+            "disagreement_rel": self.disagreement_rel,
+            "passes_disagree": self.passes_disagree,
+            "lag_deg": _num(self.lag_deg),
+        }
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """Do the tilted groups imply one trailer CG height? (two groups, one unknown ZS3: one degree of freedom)"""
+
+    chi2: float  # of the slopes' misfit at the inverted ZS3, with measurement and parameter uncertainty
+    consistent: bool
+    scale: float  # factor applied to the slopes' uncertainty (Birge ratio, >= 1)
+    suspect: str | None = None  # the parameter whose error explains the misfit with the fewest precisions
+    suspect_change_rel: float | None = None  # the relative change of it that would explain both groups
+    suspect_precisions: float | None = None  # that change in units of its stated precision
+    single_thresholds_g: tuple[float, ...] = ()  # thresholds at each group's own ZS3
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "chi2": self.chi2,
+            "consistent": self.consistent,
+            "scale": self.scale,
+            "suspect": self.suspect,
+            "suspect_description": None if self.suspect is None else _describe(self.suspect, self.suspect),
+            "suspect_change_rel": _num(self.suspect_change_rel),
+            "suspect_precisions": _num(self.suspect_precisions),
+            "single_thresholds_g": [_num(x) for x in self.single_thresholds_g],
+        }
 
 
 @dataclass(frozen=True)
@@ -89,6 +157,9 @@ class GroupCg:
     model_z_m: float | None  # the model-consistent sprung-mass CG height this group's data imply (ZS3 / ZS2)
     model_slope: float | None  # the roll model's load-transfer slope at the final vehicle
     analysis: CgAnalysis = field(repr=False)
+    slope: MeasuredSlope | None = None  # what the inversion used from this group's passes
+    single_group_zs3_m: float | None = None  # ZS3 from this group's slope alone (the groups' consistency)
+    points: Mapping[str, tuple[tuple[float, ...], tuple[float, ...]]] = field(default_factory=dict, repr=False)
 
 
 @dataclass(frozen=True)
@@ -121,6 +192,8 @@ class AnalysisResult:
     vehicle: Vehicle | None = field(default=None, repr=False)
     mc_thresholds: Array | None = field(default=None, repr=False)
     notes: tuple[str, ...] = ()
+    consistency: Consistency | None = None
+    conventions: str = rm.DEFAULT_CONVENTIONS  # the roll model's conventions that produced every number
 
     def to_dict(self) -> dict[str, Any]:
         fits = []
@@ -131,11 +204,12 @@ class AnalysisResult:
                 if p is None:
                     continue
                 m = p.methods["vi"]
+                x, y = g.points.get(name, ((), ()))
                 passes.append(
                     {
                         "direction": name,
-                        "x": list(_PASS_POINTS.get((id(g.analysis), name), ([], []))[0]),
-                        "y": list(_PASS_POINTS.get((id(g.analysis), name), ([], []))[1]),
+                        "x": list(x),
+                        "y": list(y),
                         "slope": m.z_over_t,
                         "intercept": m.intercept,
                     }
@@ -188,9 +262,13 @@ class AnalysisResult:
                     "model_z_m": _num(g.model_z_m),
                     "rigid_body_ok": g.rigid_body_ok,
                     "rigid_body_reason": g.rigid_body_reason,
+                    "slope": None if g.slope is None else g.slope.to_dict(),
+                    "single_group_zs3_m": _num(g.single_group_zs3_m),
                 }
                 for g in self.cg
             ],
+            "consistency": None if self.consistency is None else self.consistency.to_dict(),
+            "conventions": self.conventions,
             "tilt_fits": fits,
             "tornado": [
                 {
@@ -203,7 +281,13 @@ class AnalysisResult:
             ],
             "would_pass": None
             if self.would_pass_zs3_m is None
-            else {"zs3_max_m": self.would_pass_zs3_m, "lower_load_by_m": self.would_pass_lower_load_by_m},
+            else {
+                "zs3_max_m": self.would_pass_zs3_m,
+                "lower_load_by_m": self.would_pass_lower_load_by_m,
+                # what zs3_max_m compares with: the model-consistent trailer sprung-mass CG, not an apparent height
+                "zs3_now_m": _num(self.vehicle.ZS3 if self.vehicle is not None else self.zs3_model_m),
+                "quantity": "trailer sprung-mass CG height (model-consistent)",
+            },
             "parameters": params,
             "notes": list(self.notes),
         }
@@ -211,10 +295,6 @@ class AnalysisResult:
 
 def _num(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
-
-
-# points of each pass for the console's plot, keyed by (id(CgAnalysis), pass); filled by _group_cg
-_PASS_POINTS: dict[tuple[int, str], tuple[list[float], list[float]]] = {}
 
 
 def limit_for(vehicle_class: str, thresholds: Mapping[str, Threshold] | None = None) -> Threshold:
@@ -246,16 +326,32 @@ def recorded_thresholds(recording: Recording) -> dict[str, Threshold] | None:
     table = recording.station.get("thresholds")
     if not table:
         return None
+    if not isinstance(table, Mapping):
+        raise AnalysisError("station.thresholds: must be an object {class: {threshold_g, source}}")
     out: dict[str, Threshold] = {}
+    lo, hi = THRESHOLD_RANGE_G
     for name, t in table.items():
-        try:
-            g = float(t["threshold_g"])
-        except (KeyError, TypeError, ValueError):
-            raise AnalysisError(f"station.thresholds.{name}: needs a number threshold_g") from None
-        if not 0.0 < g < 1.5:
-            raise AnalysisError(f"station.thresholds.{name}.threshold_g = {g} is not a threshold in g")
+        where = f"station.thresholds.{str(name)[:40]}"
+        if not isinstance(t, Mapping) or "threshold_g" not in t:
+            raise AnalysisError(f"{where}: needs a number threshold_g")
+        # the same range a station config allows: a recording cannot bring its own 0.01 g limit
+        g = number(t["threshold_g"], f"{where}.threshold_g", AnalysisError, lo=lo, hi=hi, unit="g")
         out[str(name)] = Threshold(str(name), g, str(t.get("source") or "station configuration"))
     return out
+
+
+def recording_options(recording: Recording, options: AnalysisOptions | None = None) -> AnalysisOptions:
+    """The options with the roll model's conventions resolved: the options' own, else the ones the station recorded
+    (``station.model.conventions``), else the report's. Raises AnalysisError for an unknown name."""
+    opts = options or AnalysisOptions()
+    name = opts.conventions
+    if name is None:
+        block = recording.station.get("model")
+        name = block.get("conventions") if isinstance(block, Mapping) else None
+    try:
+        return replace(opts, conventions=rm.conventions(name if name is None else str(name)).name)
+    except ValueError as exc:
+        raise AnalysisError(f"station.model.conventions: {exc}") from None
 
 
 def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "interval") -> str:
@@ -279,13 +375,18 @@ def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "in
 def _pad_tare(rec: Recording) -> tuple[float, float, bool]:
     tare = rec.station.get("pad_tare_n") or {}
     zeroed = bool(rec.station.get("indicator_zeroed_on_empty_deck", True))
-    try:
-        return float(tare.get("high", 0.0)), float(tare.get("low", 0.0)), zeroed
-    except (TypeError, ValueError, AttributeError):
-        raise AnalysisError('station.pad_tare_n must be {"high": N, "low": N}') from None
+    if not isinstance(tare, Mapping):
+        raise AnalysisError('station.pad_tare_n must be {"high": N, "low": N}')
+    sides = [
+        number(tare.get(k, 0.0), f"station.pad_tare_n.{k}", AnalysisError, lo=0.0, hi=MAX_PAD_TARE_N, unit="N")
+        for k in ("high", "low")
+    ]
+    return sides[0], sides[1], zeroed
 
 
-def _group_cg(rec: Recording, g: GroupRecord, opts: AnalysisOptions) -> CgAnalysis:
+def _tilt_inputs(rec: Recording, g: GroupRecord) -> tuple[Array, Array, Array, float, float, list[str]]:
+    """theta (rad), high and low pad loads with the level tare put back where the indicator was zeroed (N), the
+    pad tares (N) and the pass of each sample."""
     assert g.tilt is not None
     th_h, th_l, zeroed = _pad_tare(rec)
     ts = g.tilt
@@ -295,37 +396,74 @@ def _group_cg(rec: Recording, g: GroupRecord, opts: AnalysisOptions) -> CgAnalys
     if zeroed:  # readings exclude the level tare: put it back so the cg module removes tare x cos(theta)
         high = high + th_h
         low = low + th_l
-    track = float(np.mean([a.track_m for a in g.axles]))
     direction = [d if d in ("up", "down") else "up" for d in ts.direction]
-    res = analyse_tilt(
+    return theta, high, low, th_h, th_l, direction
+
+
+def _group_cg(rec: Recording, g: GroupRecord, opts: AnalysisOptions) -> CgAnalysis:
+    assert g.tilt is not None
+    theta, high, low, th_h, th_l, direction = _tilt_inputs(rec, g)
+    track = float(np.mean([a.track_m for a in g.axles]))
+    return analyse_tilt(
         theta,
         high,
         low,
         track,
         pad_tare_high=th_h,
         pad_tare_low=th_l,
-        t_s=np.asarray(ts.t_s),
+        t_s=np.asarray(g.tilt.t_s),
         direction=direction,
         options=opts.cg_options,
     )
+
+
+def pass_points(
+    rec: Recording, g: GroupRecord, res: CgAnalysis, max_points: int = 150
+) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+    """Each pass's (tan theta, H0/W - H/(W cos theta)) points for the plots, thinned to about `max_points`."""
+    theta, high, _, th_h, _, direction = _tilt_inputs(rec, g)
     hi_c = high - th_h * np.cos(theta)
+    out: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {}
     for name in ("up", "down"):
         if name in res.passes:
             mask = np.array([d == name for d in direction])
             x, y = vi_xy(theta[mask], hi_c[mask], res.w, res.h0)
-            step = max(1, len(x) // 150)
-            _PASS_POINTS[(id(res), name)] = (list(map(float, x[::step])), list(map(float, y[::step])))
-    return res
+            step = max(1, len(x) // max_points)
+            out[name] = (tuple(map(float, x[::step])), tuple(map(float, y[::step])))
+    return out
+
+
+def measured_slope(c: CgAnalysis) -> MeasuredSlope:
+    """The slope the inversion uses from one group's tilt, with an uncertainty that carries what the passes say.
+
+    With both passes, each has its own intercept, so a constant tilt-sensor offset or lag and a friction band
+    (which shift the passes' intercepts apart) do not tilt the line, as they tilt a pooled fit with one intercept.
+    The tilting pass carries the elastic slope: suspension friction locks the springs when the motion reverses,
+    so the lowering pass starts in the friction dead band and reads low. The passes' difference beyond their noise
+    is a systematic error of either pass: its half is added to the uncertainty, so the interval covers the slope
+    anywhere between the passes' mean and the tilting pass."""
+    up, down = c.passes.get("up"), c.passes.get("down")
+    if up is None or down is None:
+        m = c.best
+        return MeasuredSlope(m.z_over_t, m.stderr_z_over_t, next(iter(c.passes)))
+    u, d = up.methods[RECOMMENDED_METHOD], down.methods[RECOMMENDED_METHOD]
+    noise = math.hypot(u.stderr_z_over_t, d.stderr_z_over_t)
+    half = 0.5 * abs(u.z_over_t - d.z_over_t)
+    lag = None
+    if u.intercept is not None and d.intercept is not None and u.z_over_t != 0:
+        lag = (u.intercept - d.intercept) / (2.0 * u.z_over_t) / DEG
+    se = math.hypot(u.stderr_z_over_t, half)
+    return MeasuredSlope(u.z_over_t, se, "up", u.z_over_t, d.z_over_t, noise, lag)
 
 
 # --- step 3: the model-consistent CG -------------------------------------------------------------
 
 
-def model_slopes(vehicles: Sequence[Vehicle], thetas: Array) -> Array:
+def model_slopes(vehicles: Sequence[Vehicle], thetas: Array, conventions: str | None = None) -> Array:
     """Load-transfer slope d[H0/W - H/(W cos theta)]/d tan(theta) of groups 2 and 3 (N,2), line with intercept
     fitted over `thetas` (rad) in the roll model's tilt mode, all vehicles and angles in one batch."""
     n, m = len(vehicles), len(thetas)
-    P = _repeat(rm.model_arrays(list(vehicles)), m)
+    P = _repeat(rm.model_arrays(list(vehicles), conventions), m)
     th = np.tile(thetas, n)
     high, _, ok = tilt_loads_arrays(P, th)
     if not ok.all():
@@ -360,6 +498,7 @@ def invert_zs3(
     measured: Mapping[str, tuple[float, float]],
     thetas: Array,
     systematic_rel: float = 0.005,
+    conventions: str | None = None,
 ) -> _Inversion:
     """Find ZS3 so that the model's tilt-mode slopes match the measured ones (weighted least squares).
 
@@ -375,7 +514,7 @@ def invert_zs3(
     w = 1.0 / sigma**2
     z = max(vehicle.ZS3, lo_z)
     dz = 0.01
-    s = model_slopes([vehicle.with_values(ZS3=z), vehicle.with_values(ZS3=z + dz)], thetas)
+    s = model_slopes([vehicle.with_values(ZS3=z), vehicle.with_values(ZS3=z + dz)], thetas, conventions)
     d = (s[1] - s[0]) / dz  # the slope is nearly linear in ZS3: a chord Newton with this derivative
     s_now = s[0]
     den = float((w[use] * d[use] * d[use]).sum())
@@ -387,9 +526,66 @@ def invert_zs3(
         z = z_new
         if converged:
             break
-        s_now = model_slopes([vehicle.with_values(ZS3=z)], thetas)[0]
+        s_now = model_slopes([vehicle.with_values(ZS3=z)], thetas, conventions)[0]
     se = 1.0 / math.sqrt(den)
     return _Inversion(z, se, s_meas, sigma, d, idx)
+
+
+# 99% point of chi-square with one degree of freedom (two groups, one unknown ZS3)
+CHI2_CONSISTENT_1DOF = 6.63
+
+
+def group_consistency(
+    inv: _Inversion,
+    model_slope_values: Array,
+    params: Sequence[tuple[str, float]],
+    sens: Array,
+    opts: AnalysisOptions,
+) -> Consistency:
+    """Test whether both tilted groups' slopes fit one ZS3, given the measurement and the parameters' stated
+    uncertainty, and name the parameter whose error would explain a misfit with the fewest precisions."""
+    r = inv.slopes_meas - model_slope_values  # (2,)
+    d = inv.d_slope_d_zs3
+    sig_p = np.array([p for _, p in params]) * opts.sigma_per_precision
+    C = np.diag(inv.slopes_sigma**2)
+    if len(params):
+        C = C + (sens * sig_p[:, None] ** 2).T @ sens
+    Ci = np.linalg.inv(C)
+    dCd = float(d @ Ci @ d)
+    chi2 = float(r @ Ci @ r - (d @ Ci @ r) ** 2 / dCd) if dCd > 0 else 0.0
+    chi2 = max(chi2, 0.0)
+    consistent = chi2 <= CHI2_CONSISTENT_1DOF
+    best: tuple[float, str, float] | None = None
+    for j, (name, _) in enumerate(params):
+        A = np.column_stack([d, sens[j]])
+        if abs(np.linalg.det(A)) < 1e-12 * (np.abs(A).max() ** 2 + 1e-30):
+            continue
+        _, e = np.linalg.solve(A, r)
+        score = abs(float(e)) / float(sig_p[j]) if sig_p[j] > 0 else math.inf
+        if best is None or score < best[0]:
+            best = (score, name, float(e))
+    return Consistency(
+        chi2=chi2,
+        consistent=consistent,
+        scale=1.0 if consistent else math.sqrt(chi2),
+        suspect=None if consistent or best is None else best[1],
+        suspect_change_rel=None if consistent or best is None else best[2],
+        suspect_precisions=None if consistent or best is None else best[0],
+    )
+
+
+def _inconsistency_note(c: Consistency, single_z: Mapping[str, float]) -> str:
+    heights = ", ".join(f"{k.replace('_', ' ')} {z:.2f} m" for k, z in single_z.items())
+    text = (
+        f"the tilted groups disagree (chi-square {c.chi2:.1f} on 1 degree of freedom): each group's own trailer CG"
+        f" height is {heights}; the interval is widened x{c.scale:.1f}"
+    )
+    if c.suspect is not None and c.suspect_change_rel is not None:
+        text += (
+            f"; check the {_describe(c.suspect, c.suspect)} entry: the data fit if it were"
+            f" {100 * c.suspect_change_rel:+.0f}% ({c.suspect_precisions:.1f} x its stated precision)"
+        )
+    return text
 
 
 # --- step 4: uncertainty ------------------------------------------------------------------------
@@ -414,12 +610,14 @@ def _apply(v: Vehicle, changes: Mapping[str, float]) -> Vehicle:
     return v.with_values(**kw)
 
 
-def _slope_sensitivities(v: Vehicle, params: Sequence[tuple[str, float]], thetas: Array, rel: float = 0.02) -> Array:
+def _slope_sensitivities(
+    v: Vehicle, params: Sequence[tuple[str, float]], thetas: Array, rel: float = 0.02, conventions: str | None = None
+) -> Array:
     """d(slope_g)/d(eps_j) for each uncertain parameter (relative change), (n_params, 2)."""
     vs = [v]
     for k, _ in params:
         vs.append(_apply(v, {k: rel}))
-    s = model_slopes(vs, thetas)
+    s = model_slopes(vs, thetas, conventions)
     return (s[1:] - s[0]) / rel  # type: ignore[no-any-return]
 
 
@@ -480,11 +678,12 @@ def threshold_interval(
 ) -> Interval:
     """Invert ZS3 from the measured slopes, then the Monte Carlo interval of the threshold (the core of `analyse`,
     exposed so the coverage of the interval can be tested on many simulated vehicles)."""
-    inv = invert_zs3(vehicle, measured, thetas, opts.slope_systematic_rel)
+    cv = opts.conventions
+    inv = invert_zs3(vehicle, measured, thetas, opts.slope_systematic_rel, cv)
     v = vehicle.with_values(ZS3=inv.zs3)
-    sens = _slope_sensitivities(v, params, thetas)
+    sens = _slope_sensitivities(v, params, thetas, conventions=cv)
     draws = _draw_vehicles(v, params, inv, sens, opts.mc_samples, opts, rng, 0.0)
-    a = first_lift_many([v, *draws]).ay_g
+    a = first_lift_many([v, *draws], conventions=cv).ay_g
     mc = a[1:][np.isfinite(a[1:])]
     alpha = (1.0 - opts.confidence) / 2.0
     lo, hi = np.quantile(mc, [alpha, 1.0 - alpha])
@@ -508,7 +707,8 @@ def analyse(
 ) -> AnalysisResult:
     """Run the whole analysis on one recording. Never raises for a vehicle the model does not cover: returns a
     NOT_ASSESSED result with the reason; raises AnalysisError only for a malformed recording or class."""
-    opts = options or AnalysisOptions()
+    opts = recording_options(recording, options)
+    cv = opts.conventions
     vclass = str(recording.inspection.get("vehicle_class", "general"))
     limit = limit_for(vclass, thresholds if thresholds is not None else recorded_thresholds(recording))
     names = [g.name for g in recording.groups]
@@ -533,6 +733,8 @@ def analyse(
             cgs[gname] = _group_cg(recording, g, opts)
         except CgError as exc:
             notes.append(f"{gname.replace('_', ' ')} group: {exc.user_message}")
+        else:
+            notes += [f"{gname.replace('_', ' ')} group: {n}" for n in cgs[gname].notes]
     if "trailer" not in cgs:
         return not_assessed(
             "the trailer group has no usable tilt data, so its CG height is unknown: " + "; ".join(notes),
@@ -558,19 +760,37 @@ def analyse(
         return not_assessed(f"the vehicle description is incomplete: {exc}", vclass, limit, notes=tuple(notes))
     v_rigid = est.vehicle
     thetas = _fit_thetas(cgs)
-    measured = {k: (c.best.z_over_t, c.best.stderr_z_over_t) for k, c in cgs.items()}
+    slopes = {k: measured_slope(c) for k, c in cgs.items()}
+    measured = {k: (m.value, m.se) for k, m in slopes.items()}
+    for gname, m in slopes.items():
+        if m.passes_disagree:
+            notes.append(
+                f"{gname.replace('_', ' ')}: the tilting and lowering passes' slopes differ by "
+                f"{100 * m.disagreement_rel:+.1f}% (noise explains {100 * m.noise_se / abs(m.value):.1f}%): suspension"
+                " friction or a load that moved; the tilting pass is used and the difference is in the interval"
+            )
     params = _uncertain_parameters(est)
     zs3_prec = est.parameters["ZS3"].precision_rel if "ZS3" in est.parameters else 0.1
     inv: _Inversion | None = None
     sens: Array | None = None
     try:
         if opts.invert:
-            inv = invert_zs3(v_rigid, measured, thetas, opts.slope_systematic_rel)
+            inv = invert_zs3(v_rigid, measured, thetas, opts.slope_systematic_rel, cv)
             vehicle = v_rigid.with_values(ZS3=inv.zs3)
-            sens = _slope_sensitivities(vehicle, params, thetas)
+            sens = _slope_sensitivities(vehicle, params, thetas, conventions=cv)
         else:
             vehicle = v_rigid
-        final_slopes = model_slopes([vehicle], thetas)[0]
+        final_slopes = model_slopes([vehicle], thetas, cv)[0]
+        single_z: dict[str, float] = {}
+        consistency: Consistency | None = None
+        if inv is not None and sens is not None and len(inv.groups_used) == 2:
+            for gname in TILTED_GROUPS:
+                single_z[gname] = invert_zs3(
+                    vehicle, {gname: measured[gname]}, thetas, opts.slope_systematic_rel, cv
+                ).zs3
+            consistency = group_consistency(inv, final_slopes, params, sens, opts)
+            if consistency.scale > 1.0:
+                inv = replace(inv, slopes_sigma=inv.slopes_sigma * consistency.scale)
     except (AnalysisError, VehicleError) as exc:
         return not_assessed(f"the roll model cannot represent this vehicle: {exc}", vclass, limit, notes=tuple(notes))
     if not vehicle.ZS3 < MAX_PLAUSIBLE_CG_M:
@@ -594,6 +814,9 @@ def analyse(
                 model_z_m=inv.zs3 if inv is not None and gname == "trailer" else None,
                 model_slope=float(final_slopes[k]),
                 analysis=c,
+                slope=slopes[gname],
+                single_group_zs3_m=single_z.get(gname),
+                points=pass_points(recording, recording.group(gname), c),  # type: ignore[arg-type]
             )
         )
     # threshold, Monte Carlo, tornado, rigid-CG comparison, what would pass: as few batch solves as possible
@@ -622,8 +845,9 @@ def analyse(
     tornado_meta.append(("ZS3", zs3_tornado_prec))
     zgrid = np.linspace(max(vehicle.HR3 + 0.05, 0.5 * vehicle.ZS3), 1.5 * vehicle.ZS3, 24)
     grid_v = [vehicle.with_values(ZS3=float(z)) for z in zgrid]
-    batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v]
-    lift = first_lift_many(batch)
+    single_v = [vehicle.with_values(ZS3=max(z, vehicle.HR3 + 0.02)) for z in single_z.values()]
+    batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v, *single_v]
+    lift = first_lift_many(batch, conventions=cv)
     a = lift.ay_g
     threshold = float(a[0])
     if not math.isfinite(threshold):
@@ -645,7 +869,9 @@ def analyse(
     o += len(draws)
     tv = a[o : o + len(tornado_v)]
     o += len(tornado_v)
-    ga = a[o:]
+    ga = a[o : o + len(grid_v)]
+    o += len(grid_v)
+    single_a = tuple(float(x) for x in a[o:])
     alpha = (1.0 - opts.confidence) / 2.0
     lo_q, hi_q = np.quantile(mc, [alpha, 1.0 - alpha]) if mc.size >= 20 else (math.nan, math.nan)
     # center the interval on the point estimate's offsets (robust to a slightly skewed MC mean)
@@ -667,6 +893,19 @@ def analyse(
     # an interval that leaves out more than 5% of the draws is not a 95% interval: refer instead of deciding
     trusted = mc.size >= 20 and unsolved <= 0.05 * len(draws)
     verdict = verdict_for(interval, limit.limit_g, opts.policy) if trusted else "REFER"
+    if consistency is not None:
+        consistency = replace(consistency, single_thresholds_g=single_a)
+        if not consistency.consistent:
+            notes.append(_inconsistency_note(consistency, single_z))
+            finite = [x for x in single_a if math.isfinite(x)]
+            lo_span = min([interval[0], *finite])
+            hi_span = max([interval[1], *finite])
+            if verdict != "REFER" and lo_span < limit.limit_g <= hi_span:
+                verdict = "REFER"
+                notes.append(
+                    "REFER: with the tilted groups in disagreement the verdict depends on which group is believed"
+                    f" ({', '.join(f'{x:.3f} g' for x in finite)} from each group's own CG height)"
+                )
     # what would pass: highest ZS3 whose lower bound (same interval width below) reaches the limit
     margin_below = threshold - interval[0]
     need = limit.limit_g + margin_below
@@ -706,6 +945,8 @@ def analyse(
         vehicle=vehicle,
         mc_thresholds=mc,
         notes=tuple(notes),
+        consistency=consistency,
+        conventions=cv or rm.DEFAULT_CONVENTIONS,
     )
 
 

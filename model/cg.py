@@ -22,7 +22,12 @@ Methods (Appendix A numbering), with h = H/W, l = L/W, h0 = H0/W:
 
 Derivatives dh/dtheta are local least-squares fits over a window of +-``window_rad`` in the basis
 (cos theta, sin theta): like a local linear fit, but exact for a rigid body, whose h is exactly
-h0 cos(theta) - (Z/T) sin(theta).
+h0 cos(theta) - (Z/T) sin(theta). All windows are solved at once from prefix sums of the normal equations, so
+an analysis takes time linear in the number of samples (1M samples in seconds).
+
+Bad samples: an isolated spike (one sample standing far out from its neighbours in angle or load, a glitch of a
+device) is excluded with a note; more than a few are an error. Loads that rise on the high side as the deck tilts
+(a negative CG height) mean the high and low columns are swapped: an error, never a number.
 """
 
 from __future__ import annotations
@@ -34,9 +39,11 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
+from .inputs import UserInputError
 from .units import DEG
 
 log = logging.getLogger(__name__)
@@ -48,12 +55,8 @@ PASSES: tuple[str, ...] = ("up", "down", "both")
 RECOMMENDED_METHOD = "vi"
 
 
-class CgError(ValueError):
+class CgError(UserInputError):
     """Tilt data cannot give a CG height; the message says what is wrong and what to do."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class CgOptions:
     min_points: int = 8
     curvature_tolerance: float = 0.02  # relative change of the vi slope over the fit range called material
     pattern_tolerance: float = 0.002  # residual RMS, as a fraction of the fitted transfer, called material
+    spike_screen: bool = True  # exclude isolated spikes (see isolated_spikes)
+    max_spike_fraction: float = 0.01  # more spikes than this share of the samples (and more than 3): an error
 
     def __post_init__(self) -> None:
         if not 0 <= self.fit_min_rad < self.fit_max_rad:
@@ -223,7 +228,41 @@ def _runs_z(res: FloatArray) -> float:
 
 def local_rate(theta_rad: FloatArray, ratio: FloatArray, window_rad: float, at: FloatArray) -> FloatArray:
     """d(ratio)/dtheta at each angle of `at`, by a local fit ratio ~ a cos(theta) + b sin(theta) over the
-    samples within +-window_rad (NaN where fewer than 4 samples fall in the window). Per rad."""
+    samples within +-window_rad (NaN where fewer than 4 samples fall in the window, or where they all sit at one
+    angle). Per rad.
+
+    Every window's 2x2 normal equations come from prefix sums, so the cost is O(n log n) for the sort and O(n)
+    after it. The basis is taken about the mean angle c, (cos(theta - c), sin(theta - c)): it spans the same
+    functions, so the fit is the same, and the sums stay well conditioned."""
+    at = np.asarray(at, dtype=float)
+    out = np.full(len(at), np.nan)
+    if len(theta_rad) == 0 or len(at) == 0:
+        return out
+    order = np.argsort(theta_rad, kind="stable")
+    th, r = theta_rad[order], ratio[order]
+    lo = np.searchsorted(th, at - window_rad, side="left")
+    hi = np.searchsorted(th, at + window_rad, side="right")
+    c0 = float(np.mean(th))
+    cu, su = np.cos(th - c0), np.sin(th - c0)
+
+    def window_sums(v: FloatArray) -> FloatArray:
+        cs = np.concatenate(([0.0], np.cumsum(v)))
+        return np.asarray(cs[hi] - cs[lo], dtype=float)
+
+    scc, scs, sss = window_sums(cu * cu), window_sums(cu * su), window_sums(su * su)
+    src, srs = window_sums(r * cu), window_sums(r * su)
+    det = scc * sss - scs * scs
+    ok = ((hi - lo) >= 4) & (det > 1e-12 * scc * sss)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ca = (sss * src - scs * srs) / det
+        cb = (scc * srs - scs * src) / det
+    u = at - c0
+    out[ok] = (-ca * np.sin(u) + cb * np.cos(u))[ok]
+    return out
+
+
+def _local_rate_reference(theta_rad: FloatArray, ratio: FloatArray, window_rad: float, at: FloatArray) -> FloatArray:
+    """local_rate by one least-squares fit per angle (quadratic time): the independent check of the tests."""
     out = np.full(len(at), np.nan)
     order = np.argsort(theta_rad)
     th, r = theta_rad[order], ratio[order]
@@ -237,6 +276,27 @@ def local_rate(theta_rad: FloatArray, ratio: FloatArray, window_rad: float, at: 
         (ca, cb), *_ = np.linalg.lstsq(a, r[i0:i1], rcond=None)
         out[k] = -ca * math.sin(at[k]) + cb * math.cos(at[k])
     return out
+
+
+SPIKE_K = 10.0  # a spike stands out from the median of its 5 neighbours by more than K typical sample steps
+
+
+def isolated_spikes(x: FloatArray, floor: float) -> BoolArray:
+    """Samples (in time order) that stand out from the median of the 5 samples around them by more than
+    SPIKE_K typical steps (median nonzero |difference| of successive samples) and more than `floor` (same unit).
+    A step change or a turning point is not a spike; a single glitch of any size is."""
+    n = len(x)
+    out = np.zeros(n, dtype=bool)
+    if n < 5:
+        return out
+    med = np.median(sliding_window_view(np.pad(x, 2, mode="edge"), 5), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        dev = np.abs(x - med)
+        steps = np.abs(np.diff(x))
+    steps = steps[np.isfinite(steps) & (steps > 0)]
+    typical = float(np.median(steps)) if len(steps) else 0.0
+    thr = max(SPIKE_K * typical, floor)
+    return np.asarray(~(dev <= thr), dtype=bool)
 
 
 def vi_xy(theta_rad: FloatArray, high: FloatArray, w: float, h0: float) -> tuple[FloatArray, FloatArray]:
@@ -446,15 +506,24 @@ def _analyse_pass(
     return PassResult(name, ordered, rb, len(theta))
 
 
-def _split_passes(theta: FloatArray, direction: Sequence[str] | None) -> tuple[BoolArray, BoolArray]:
+def _directions(direction: Sequence[str]) -> NDArray[np.str_]:
+    """The direction column as an array of "up" / "down" / "hold"; raises CgError naming a bad value."""
+    raw = [str(s) for s in direction]
+    norm = {s: s.strip().lower() for s in set(raw)}
+    bad = sorted(s for s, v in norm.items() if v not in ("up", "down", "hold"))
+    if bad:
+        shown = ", ".join(repr(b)[:20] for b in bad[:5])
+        raise CgError(f"direction must be up, down or hold, found {shown}")
+    if any(s != v for s, v in norm.items()):
+        raw = [norm[s] for s in raw]
+    return np.asarray(raw, dtype="<U4")
+
+
+def _split_passes(theta: FloatArray, direction: NDArray[np.str_] | None) -> tuple[BoolArray, BoolArray]:
     """Boolean masks (up, down) for samples in time order."""
     n = len(theta)
     if direction is not None:
-        d = np.asarray([str(s).strip().lower() for s in direction])
-        bad = sorted(set(d) - {"up", "down", "hold"})
-        if bad:
-            raise CgError(f"direction must be up, down or hold, found {', '.join(bad)}")
-        return d == "up", d == "down"
+        return direction == "up", direction == "down"
     k = int(np.argmax(theta))  # no direction given: up to the highest angle, down after it
     up = np.zeros(n, dtype=bool)
     up[: k + 1] = True
@@ -500,28 +569,49 @@ def analyse_tilt(
             raise CgError(f"{name} column holds a non-finite value at sample {int(np.argmin(np.isfinite(arr)))}")
     if n < o.min_points:
         raise CgError(f"only {n} samples: a CG analysis needs at least {o.min_points}; record the whole tilt")
+    dirs = None if direction is None else _directions(direction)
+    index = np.arange(n)
+    if ts is not None:
+        order = np.argsort(ts, kind="stable")
+        th, hi_raw, lo_raw, ts, index = th[order], hi_raw[order], lo_raw[order], ts[order], index[order]
+        if dirs is not None:
+            dirs = dirs[order]
+    notes: list[str] = []
+    if o.spike_screen:
+        floor = 1e-3 * max(float(np.median(np.abs(hi_raw))), float(np.median(np.abs(lo_raw))))
+        spikes = isolated_spikes(th, 0.05 * DEG) | isolated_spikes(hi_raw, floor) | isolated_spikes(lo_raw, floor)
+        k = int(np.count_nonzero(spikes))
+        if k:
+            first = int(index[np.argmax(spikes)])
+            if k > max(3.0, o.max_spike_fraction * n):
+                raise CgError(
+                    f"{k} of {n} samples stand out from their neighbours (the first is sample {first}): a faulty or "
+                    "noisy load cell or inclinometer; check the sensors and record the tilt again"
+                )
+            keep = ~spikes
+            th, hi_raw, lo_raw, index = th[keep], hi_raw[keep], lo_raw[keep], index[keep]
+            ts = None if ts is None else ts[keep]
+            dirs = None if dirs is None else dirs[keep]
+            notes.append(
+                f"{k} isolated spike sample(s) excluded (the first is sample {first}): a glitch of the load cells or "
+                "the inclinometer"
+            )
     if np.any(hi_raw < 0) or np.any(lo_raw < 0):
-        k = int(np.argmax((hi_raw < 0) | (lo_raw < 0)))
+        k = int(index[np.argmax((hi_raw < 0) | (lo_raw < 0))])
         raise CgError(
             f"negative load at sample {k}: pad loads must be >= 0; check the load-cell zero and wiring "
             "(a negative reading means the indicator was zeroed with a load on the pad)"
         )
     if np.all(np.abs(th) < 1e-9):
         raise CgError("every angle is zero: the deck did not tilt, or the angle column is not the tilt angle")
-    if ts is not None:
-        order = np.argsort(ts, kind="stable")
-        th, hi_raw, lo_raw, ts = th[order], hi_raw[order], lo_raw[order], ts[order]
-        if direction is not None:
-            direction = [direction[i] for i in order]
     hh = correct_pad_tare(th, hi_raw, pad_tare_high)
     ll = correct_pad_tare(th, lo_raw, pad_tare_low)
 
-    up, down = _split_passes(th, direction)
-    notes: list[str] = []
+    up, down = _split_passes(th, dirs)
     theta_min = float(th.min())
     zero = th <= theta_min + o.zero_band_rad
-    if direction is not None:
-        held = zero & (np.asarray([str(s).strip().lower() for s in direction]) == "hold")
+    if dirs is not None:
+        held = zero & (dirs == "hold")
         if held.any():  # samples at rest: the ramp's first samples would bias H0
             zero = held
     if w is None or h0 is None:
@@ -579,7 +669,13 @@ def analyse_tilt(
             "z_m": u.z_m - d.z_m,
         }
     log.debug("CG analysis: W=%g H0=%g passes=%s", w_, h0_, list(passes))
-    return CgAnalysis(track_m, w_, h0_, int(zero.sum()), o, passes, hyst, tuple(notes))
+    result = CgAnalysis(track_m, w_, h0_, int(zero.sum()), o, passes, hyst, tuple(notes))
+    if not result.best.z_over_t > 0:
+        raise CgError(
+            f"the high-side load rises as the deck tilts (a CG {result.best.z_m:.2f} m below the deck): the high and "
+            "low load columns are swapped, or the angle's sign is reversed; swap them and analyse again"
+        )
+    return result
 
 
 def rigid_tilt_high_low(

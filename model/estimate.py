@@ -19,11 +19,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from .inputs import UserInputError
 from .precision import Precision, load_precisions
-from .recording import GroupRecord, OperatorEntries
+from .recording import GroupRecord, OperatorEntries, entries_from_mapping
 from .suspensions import (
     SuspensionCatalog,
     SuspensionError,
@@ -59,13 +60,12 @@ _POSITION = {"front": "steer", "tractor_rear": "drive", "trailer": "trailer"}
 _AXLE = {"front": 1, "tractor_rear": 2, "trailer": 3}
 
 
-class EstimationError(ValueError):
+class EstimationError(UserInputError):
     """The entries cannot give a vehicle; the message names what is wrong or missing and what to enter."""
 
     def __init__(self, message: str, parameter: str | None = None):
         super().__init__(message)
         self.parameter = parameter
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -130,6 +130,52 @@ class _Builder:
         return value if isinstance(value, float) else math.nan
 
 
+# Typical tractor: kingpin a little ahead of the rear tandem's centre, on a 4.3 m wheelbase (front axle to the
+# tandem's centre). 95% half-widths: the setting ranges from over the centre to about twice the typical offset.
+FIFTH_WHEEL_AHEAD_TYPICAL_M = 0.3
+FIFTH_WHEEL_AHEAD_PREC_M = 0.3
+FIFTH_WHEEL_AHEAD_TAPED_PREC_M = 0.05
+WHEELBASE_TYPICAL_M = 4.3
+WHEELBASE_PREC_M = 0.8
+WHEELBASE_TAPED_PREC_M = 0.05
+
+
+KNOWN_VALUE_PRECISION_REL = 0.02  # a value a supervisor enters from a data sheet or a measurement, unless stated
+
+
+def _fifth_wheel_rear_share(entries: OperatorEntries, b: _Builder) -> float:
+    """Share of the fifth-wheel load the tractor rear group carries (statics of the tractor frame: the rest goes
+    forward to the front axle, WFR = W5 e / L), from the kingpin's offset e ahead of the rear group's centre and the
+    wheelbase L (entered, or typical). Puts it, with its relative precision, as parameter
+    ``fifth_wheel_rear_share``."""
+    e = entries.fifth_wheel_ahead_m
+    e_prec = FIFTH_WHEEL_AHEAD_TAPED_PREC_M if e is not None else FIFTH_WHEEL_AHEAD_PREC_M
+    L = entries.tractor_wheelbase_m
+    L_prec = WHEELBASE_TAPED_PREC_M if L is not None else WHEELBASE_PREC_M
+    e_src = "operator" if e is not None else "default"
+    e = FIFTH_WHEEL_AHEAD_TYPICAL_M if e is None else e
+    L = WHEELBASE_TYPICAL_M if L is None else L
+    if not 0 <= e < 0.5 * L:
+        raise EstimationError(
+            f"the fifth wheel {e:.2f} m ahead of the rear group's centre on a {L:.2f} m wheelbase is not a"
+            " tractor-semitrailer coupling: check the fifth-wheel offset and the wheelbase entries",
+            "WS3",
+        )
+    share = 1.0 - e / L
+    # 95% half-width of the share from both entries (independent)
+    half = math.hypot(e_prec / L, e * L_prec / L**2) / share
+    b.put(
+        "fifth_wheel_rear_share",
+        share,
+        "-",
+        e_src,
+        "3.3",
+        f"1 - e/L with e = {e:.2f} m (kingpin ahead of the rear group's centre) and L = {L:.2f} m (wheelbase)",
+        precision_rel=half,
+    )
+    return share
+
+
 def _group(groups: Sequence[GroupRecord], name: str, what: str) -> GroupRecord:
     for g in groups:
         if g.name == name:
@@ -177,6 +223,8 @@ def estimate_vehicle(
     apparent_cg_m: apparent (rigid) CG height of tilted groups by group name, m; ZS3_m / ZS2_m: explicit
     sprung-mass CG heights (m) that override the rules. Raises EstimationError naming what to enter.
     """
+    # the entries' types and ranges, whoever built them (reader, console, scenario): never a TypeError below
+    entries = entries_from_mapping(asdict(entries), "operator entries", EstimationError)
     b = _Builder(precisions or load_precisions())
     tcat = tyre_catalog or default_tyre_catalog()
     scat = suspension_catalog or default_suspension_catalog()
@@ -240,7 +288,8 @@ def estimate_vehicle(
     if size not in TRACTOR_REAR_SPRUNG_KG:
         raise EstimationError(f"tractor size must be 'small' or 'large', got {size!r}", "WS2")
     v["WS2"] = b.put("WS2", TRACTOR_REAR_SPRUNG_KG[size], "kg", "default", "3.3", f"constant for a {size} tractor")
-    w5 = v["WAXL2"] - v["WU2"] - v["WS2"]
+    rear_share = _fifth_wheel_rear_share(entries, b)
+    w5 = (v["WAXL2"] - v["WU2"] - v["WS2"]) / rear_share
     if w5 <= 0:
         raise EstimationError(
             f"the tractor rear group load {v['WAXL2']:.0f} kg leaves no fifth-wheel load after its unsprung "
@@ -248,7 +297,19 @@ def estimate_vehicle(
             "tractor size entry and the rear axle count",
             "WS3",
         )
-    v["WS3"] = b.put("WS3", w5 + v["WAXL3"] - v["WU3"], "kg", "measured", "3.3", "WAXL2 - WU2 - WS2 + WAXL3 - WU3")
+    ws3 = w5 + v["WAXL3"] - v["WU3"]
+    # the fifth-wheel position's uncertainty moves W5, so WS3, with everything derived from it (WFR, WS1)
+    share_sigma_rel = b.params["fifth_wheel_rear_share"].precision_rel
+    ws3_prec = math.hypot(b.prec["WS3"].rel, w5 * share_sigma_rel / ws3)
+    v["WS3"] = b.put(
+        "WS3",
+        ws3,
+        "kg",
+        "measured",
+        "3.3",
+        "(WAXL2 - WU2 - WS2) / (share of the fifth-wheel load on the rear group) + WAXL3 - WU3",
+        precision_rel=ws3_prec,
+    )
 
     # 3.4 track and dual spacing from the strip (mean over the group's axles)
     for name, g in gs.items():
@@ -395,6 +456,17 @@ def estimate_vehicle(
     for sym in ("Z5", "ZFR", "KFR", "COULFR", "M5", "FWR", "LASH5"):
         unit = {"Z5": "m", "ZFR": "m", "FWR": "m", "LASH5": "rad", "COULFR": "N.m"}.get(sym, "N.m/rad")
         v[sym] = b.put(sym, TYPICAL_CONSTANTS[sym], unit, "default", "3.9", "typical constant (Table B2)", "constant")
+
+    for sym, known in entries.known_values.items():
+        v[sym] = b.put(
+            sym,
+            float(known["value"]),
+            b.params[sym].unit if sym in b.params else "SI",
+            "supervisor",
+            b.params[sym].section if sym in b.params else "3",
+            f"known value: {known['source']}",
+            precision_rel=float(known.get("precision_rel", KNOWN_VALUE_PRECISION_REL)),
+        )
 
     try:
         vehicle = Vehicle(**v)

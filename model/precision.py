@@ -7,18 +7,16 @@ Keys are Vehicle field names, spring1..spring3, and rule variants such as ``spri
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+from .inputs import UserInputError, read_toml
 
 PRECISION_PATH = Path(__file__).resolve().parents[1] / "config" / "precision.toml"
 
 
-class PrecisionError(ValueError):
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
+class PrecisionError(UserInputError):
+    """A precision file that cannot be used; the message names the key."""
 
 
 @dataclass(frozen=True)
@@ -73,17 +71,12 @@ def load_precisions(path: str | Path | None = None) -> dict[str, Precision]:
     out = dict(DEFAULT_PRECISIONS)
     if path is None and not p.exists():
         return out
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PrecisionError(f"cannot read precision file {p}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise PrecisionError(f"precision file {p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "precision file", PrecisionError)
     for key, v in data.items():
         if not isinstance(v, dict) or "rel" not in v:
             raise PrecisionError(f"precision file {p}: [{key}] needs rel = <fraction, e.g. 0.05 for 5%>")
         rel = v["rel"]
-        if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not math.isfinite(rel) or not 0 <= rel < 1:
+        if isinstance(rel, bool) or not isinstance(rel, (int, float)) or not 0 <= rel < 1:  # NaN, inf fail too
             raise PrecisionError(f"precision file {p}: [{key}] rel must be a fraction between 0 and 1, got {rel!r}")
         out[key] = Precision(float(rel), str(v.get("source", f"{p.name}")))
     return out

@@ -13,18 +13,18 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .inputs import ErrorFactory, UserInputError, number, parse_json, plain_text, read_text
+
 FORMAT_NAME = "tiltdeck-recording"
 FORMAT_VERSION = 1
 GROUP_NAMES = ("front", "tractor_rear", "trailer")
 CHANNELS = ("high_front_n", "high_rear_n", "low_front_n", "low_rear_n")
 
 
-class RecordingError(ValueError):
+class RecordingError(UserInputError):
     """A recording file is malformed; the message says where and what to do."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,9 @@ class GroupRecord:
     zero_low_n: float  # low-side pad load at zero tilt, tare removed, N
     tilt: TiltSamples | None = None
     skipped_reason: str | None = None  # set when the operator skipped the group's tilt
+    # every tilt of the group, in order: attempt, t_start_s, t_end_s, ended_by, used, reason; `tilt` holds the
+    # samples of the one marked used (the one the verdict rests on)
+    tilt_attempts: tuple[dict[str, Any], ...] = ()
 
     @property
     def load_n(self) -> float:
@@ -92,6 +95,11 @@ class OperatorEntries:
     leaf_springs: dict[str, dict[str, float]] = field(default_factory=dict)  # length_m, width_m, ...
     tractor_size: str = "large"  # "small" | "large": sets the tractor rear sprung mass constant
     trailer_width: str = "wide"  # "wide" (102 in) | "8ft"
+    fifth_wheel_ahead_m: float | None = None  # kingpin ahead of the tractor rear group's centre (blank: typical)
+    tractor_wheelbase_m: float | None = None  # front axle to the tractor rear group's centre (blank: typical)
+    # values a supervisor knows for this vehicle (data sheet, a measurement), replacing the station's assumption:
+    # symbol (a Vehicle field, SI) -> {"value": x, "source": "where it comes from", "precision_rel": optional}
+    known_values: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -128,109 +136,431 @@ class Recording:
         Path(path).write_text(self.dumps(), encoding="utf-8")
 
 
-def _num(x: Any, where: str, *, positive: bool = False, allow_none: bool = False) -> float:
+# Plausibility ranges of what a recording holds (SI). A value outside is corruption or a unit error, refused when the
+# file is read; single spikes inside them are screened by the analysis (model.cg).
+MAX_CHANNEL_N = 1.0e7  # one load-cell channel: no cell reads 1000 t
+MAX_ANGLE_DEG = 90.0
+MAX_TIME_S = 1.0e9
+TRACK_RANGE_M = (1.0, 3.0)  # between dual centres or single-tyre centres
+INNER_HALF_TRACK_RANGE_M = (0.2, 1.5)
+DUAL_SPACING_RANGE_M = (0.0, 0.6)
+AXLE_SPACING_RANGE_M = (0.0, 30.0)
+GROUP_LOAD_RANGE_N = (-1.0e4, 1.0e6)  # one side of one group at zero tilt, tare removed
+SPRING_SPACING_RANGE_M = (0.2, 2.6)
+AXLE_RATING_RANGE_KG = (500.0, 20_000.0)
+LEAF_KEYS = ("length_m", "width_m", "thickness_m", "leaves", "full_length_leaves")
+OPTIONAL_LENGTHS_M = {"fifth_wheel_ahead_m": (-2.0, 5.0), "tractor_wheelbase_m": (1.5, 10.0)}
+_CHECKED_ENTRIES = frozenset(
+    {"tyres", "suspensions", "spring_spacing_m", "axle_rating_kg", "front_axle_capacity_kg", "spring_curves"}
+    | {"leaf_springs", "tractor_size", "trailer_width", "known_values", *OPTIONAL_LENGTHS_M}
+)
+
+
+def _num(
+    x: Any,
+    where: str,
+    *,
+    positive: bool = False,
+    allow_none: bool = False,
+    lo: float | None = None,
+    hi: float | None = None,
+    unit: str = "",
+) -> float:
     if x is None and allow_none:
         return math.nan
-    if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(float(x)):
-        raise RecordingError(f"{where}: expected a finite number, got {x!r}")
-    if positive and not x > 0:
-        raise RecordingError(f"{where}: must be positive, got {x!r}")
-    return float(x)
+    v = number(x, where, RecordingError, lo=lo, hi=hi, unit=unit)
+    if positive and not v > 0:
+        raise RecordingError(f"{where}: must be positive, got {v!r}")
+    return v
 
 
-def _tilt_from(d: Mapping[str, Any], where: str) -> TiltSamples:
+def _mapping(x: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(x, Mapping):
+        raise RecordingError(f"{where}: expected an object {{...}}, got {type(x).__name__}")
+    return x
+
+
+def _list(x: Any, where: str) -> list[Any]:
+    if not isinstance(x, list):
+        raise RecordingError(f"{where}: expected a list [...], got {type(x).__name__}")
+    return x
+
+
+def _tilt_from(d: Any, where: str) -> TiltSamples:
+    d = _mapping(d, where)
     keys = ("t_s", "theta_deg", *CHANNELS, "direction")
     missing = [k for k in keys if k not in d]
     if missing:
         raise RecordingError(f"{where}: missing column(s) {', '.join(missing)}")
-    cols: dict[str, Sequence[Any]] = {k: d[k] for k in keys}
+    extra = sorted(set(d) - set(keys))
+    if extra:
+        raise RecordingError(f"{where}: unknown column(s) {', '.join(extra)}")
+    cols: dict[str, Sequence[Any]] = {k: _list(d[k], f"{where}.{k}") for k in keys}
     n = len(cols["t_s"])
     for k, v in cols.items():
-        if not isinstance(v, list) or len(v) != n:
-            raise RecordingError(f"{where}: column {k} must be a list of {n} values")
+        if len(v) != n:
+            raise RecordingError(
+                f"{where}: column {k} has {len(v)} values, t_s has {n}: every column needs one value per sample"
+            )
+    limits = {"t_s": (MAX_TIME_S, "s"), "theta_deg": (MAX_ANGLE_DEG, "deg")}
+    out: dict[str, tuple[float, ...]] = {}
     for k in ("t_s", "theta_deg", *CHANNELS):
-        for i, x in enumerate(cols[k]):
-            _num(x, f"{where}.{k}[{i}]")
+        lim, unit = limits.get(k, (MAX_CHANNEL_N, "N"))
+        out[k] = _column(cols[k], f"{where}.{k}", lim, unit)
     for i, x in enumerate(cols["direction"]):
-        if x not in ("up", "down", "hold"):
-            raise RecordingError(f"{where}.direction[{i}]: expected up, down or hold, got {x!r}")
-    return TiltSamples(
-        **{k: tuple(float(x) for x in cols[k]) for k in ("t_s", "theta_deg", *CHANNELS)},
-        direction=tuple(cols["direction"]),
-    )
+        if not isinstance(x, str) or x not in ("up", "down", "hold"):
+            raise RecordingError(f"{where}.direction[{i}]: expected up, down or hold, got {_short(x)}")
+    return TiltSamples(**out, direction=tuple(cols["direction"]))
+
+
+def _column(xs: Sequence[Any], where: str, limit: float, unit: str) -> tuple[float, ...]:
+    """A column of finite numbers within +-limit, checked in bulk (types, then one vectorised range test); only a
+    column that fails is walked cell by cell, for a message naming the first bad cell."""
+    if set(map(type, xs)) <= {int, float}:  # bool is a type of its own: refused
+        try:
+            arr = np.asarray(xs, dtype=float)
+        except OverflowError:  # an integer beyond float range
+            arr = None
+        if arr is not None and bool(np.all(np.abs(arr) <= limit)):  # NaN fails the test too
+            return tuple(arr.tolist())
+    for i, x in enumerate(xs):
+        number(x, f"{where}[{i}]", RecordingError, lo=-limit, hi=limit, unit=unit)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _short(x: Any) -> str:
+    s = repr(x) if not isinstance(x, int) or abs(x) < 10**30 else "a huge integer"
+    return s if len(s) <= 40 else s[:37] + "..."
+
+
+def _str_dict(x: Any, where: str, keys: Sequence[str], error: ErrorFactory) -> dict[str, str]:
+    if not isinstance(x, Mapping):
+        raise error(f"{where}: expected a table keyed by group ({', '.join(keys)})")
+    out: dict[str, str] = {}
+    for g, v in x.items():
+        if g not in keys:
+            raise error(f"{where}: unknown group {_short(g)}; use {', '.join(keys)}")
+        out[g] = plain_text(v, f"{where}.{g}", error, max_len=60)
+    return out
+
+
+def _num_dict(
+    x: Any, where: str, keys: Sequence[str], error: ErrorFactory, rng: tuple[float, float], unit: str
+) -> dict[str, float]:
+    if not isinstance(x, Mapping):
+        raise error(f"{where}: expected a table keyed by group ({', '.join(keys)})")
+    out: dict[str, float] = {}
+    for g, v in x.items():
+        if g not in keys:
+            raise error(f"{where}: unknown group {_short(g)}; use {', '.join(keys)}")
+        out[g] = number(v, f"{where}.{g}", error, lo=rng[0], hi=rng[1], unit=unit)
+    return out
+
+
+# the fifth wheel sits from a little behind to well ahead of the tandem centre; tractor wheelbases of 2.5-7 m
+FIFTH_WHEEL_AHEAD_RANGE_M = (-0.5, 1.5)
+WHEELBASE_RANGE_M = (2.5, 7.5)
+
+
+# the assumptions a supervisor may replace with a known value (docs/measurement.md lists their effect)
+KNOWN_VALUE_SYMBOLS = frozenset(
+    {
+        "ZS1",
+        "ZS2",
+        "R1",
+        "R2",
+        "R3",
+        "HR1",
+        "HR2",
+        "HR3",
+        "Z5",
+        "ZFR",
+        "WS2",
+        "WU1",
+        "WU2",
+        "WU3",
+        "KFR",
+        "COULFR",
+        "M5",
+        "FWR",
+        "LASH5",
+        "KRS1",
+        "KRS2",
+        "KRS3",
+        "KT11",
+        "KT21",
+        "KT31",
+        "KYT1",
+        "KYT2",
+        "KYT3",
+        "KOVT1",
+        "KOVT2",
+        "KOVT3",
+        "S1",
+    }
+)
+
+
+def _known_values(x: Any, where: str, error: ErrorFactory) -> dict[str, dict[str, Any]]:
+    if not isinstance(x, Mapping):
+        raise error(f"{where}: expected a table keyed by symbol ({', '.join(sorted(KNOWN_VALUE_SYMBOLS))})")
+    out: dict[str, dict[str, Any]] = {}
+    for sym, kv in x.items():
+        if sym not in KNOWN_VALUE_SYMBOLS:
+            raise error(
+                f"{where}: {_short(sym)} is not an assumption the station makes; use one of "
+                f"{', '.join(sorted(KNOWN_VALUE_SYMBOLS))}"
+            )
+        kw = f"{where}.{sym}"
+        if not isinstance(kv, Mapping) or not {"value", "source"} <= set(kv) <= {"value", "source", "precision_rel"}:
+            raise error(f"{kw}: needs value (SI) and source (where it comes from), optionally precision_rel")
+        src = kv["source"]
+        if not isinstance(src, str) or not src.strip() or len(src) > 200:
+            raise error(f"{kw}.source: say where the value comes from (at most 200 characters)")
+        item: dict[str, Any] = {"value": number(kv["value"], f"{kw}.value", error), "source": src.strip()}
+        if "precision_rel" in kv:
+            item["precision_rel"] = number(kv["precision_rel"], f"{kw}.precision_rel", error, lo=0.0, hi=1.0)
+        out[str(sym)] = item
+    return out
+
+
+def _tilt_attempts(x: Any, where: str) -> tuple[dict[str, Any], ...]:
+    out = []
+    for k, a in enumerate(_list(x, where)):
+        aw = f"{where}[{k}]"
+        a = _mapping(a, aw)
+        used = a.get("used")
+        if not isinstance(used, bool):
+            raise RecordingError(f"{aw}.used: must be true or false")
+        item: dict[str, Any] = {
+            "attempt": int(_num(a.get("attempt"), f"{aw}.attempt", lo=1, hi=1000)),
+            "t_start_s": _num(a.get("t_start_s"), f"{aw}.t_start_s"),
+            "t_end_s": _num(a.get("t_end_s"), f"{aw}.t_end_s"),
+            "ended_by": plain_text(a.get("ended_by", ""), f"{aw}.ended_by", RecordingError, max_len=200),
+            "used": used,
+            "reason": plain_text(a.get("reason", ""), f"{aw}.reason", RecordingError, max_len=1000),
+        }
+        out.append(item)
+    if sum(1 for a in out if a["used"]) > 1:
+        raise RecordingError(f"{where}: more than one attempt is marked used")
+    return tuple(out)
+
+
+def entries_from_mapping(e: Any, where: str = "entries", error: ErrorFactory = RecordingError) -> OperatorEntries:
+    """OperatorEntries from a mapping, every value checked for type, shape and plausible range (SI); raises
+    `error` naming the key. Used by the recording reader, the scenario loader and the vehicle estimate."""
+    if not isinstance(e, Mapping):
+        raise error(f"{where}: must be an object")
+    allowed = set(OperatorEntries.__dataclass_fields__)
+    extra = set(e) - allowed
+    if extra:
+        raise error(f"{where}: unknown key(s): {', '.join(sorted(map(str, extra)))}")
+    g_all, g_rear = GROUP_NAMES, GROUP_NAMES[1:]
+    kw: dict[str, Any] = {}
+    if "tyres" in e:
+        kw["tyres"] = _str_dict(e["tyres"], f"{where}.tyres", g_all, error)
+    if "suspensions" in e:
+        kw["suspensions"] = _str_dict(e["suspensions"], f"{where}.suspensions", g_all, error)
+    if "spring_spacing_m" in e:
+        kw["spring_spacing_m"] = _num_dict(
+            e["spring_spacing_m"], f"{where}.spring_spacing_m", g_all, error, SPRING_SPACING_RANGE_M, "m"
+        )
+    if "axle_rating_kg" in e:
+        kw["axle_rating_kg"] = _num_dict(
+            e["axle_rating_kg"], f"{where}.axle_rating_kg", g_all, error, AXLE_RATING_RANGE_KG, "kg"
+        )
+    cap = e.get("front_axle_capacity_kg")
+    if cap is not None:
+        kw["front_axle_capacity_kg"] = number(
+            cap,
+            f"{where}.front_axle_capacity_kg",
+            error,
+            lo=AXLE_RATING_RANGE_KG[0],
+            hi=AXLE_RATING_RANGE_KG[1],
+            unit="kg",
+        )
+    for key, rng in (("fifth_wheel_ahead_m", FIFTH_WHEEL_AHEAD_RANGE_M), ("tractor_wheelbase_m", WHEELBASE_RANGE_M)):
+        if e.get(key) is not None:
+            kw[key] = number(e[key], f"{where}.{key}", error, lo=rng[0], hi=rng[1], unit="m")
+    if "known_values" in e:
+        kw["known_values"] = _known_values(e["known_values"], f"{where}.known_values", error)
+    if "spring_curves" in e:
+        curves = e["spring_curves"]
+        if not isinstance(curves, Mapping):
+            raise error(f"{where}.spring_curves: expected a table keyed by group ({', '.join(g_rear)})")
+        kw["spring_curves"] = {}
+        for g, c in curves.items():
+            cw = f"{where}.spring_curves.{g}"
+            if g not in g_rear:
+                raise error(f"{where}.spring_curves: unknown group {_short(g)}; use {', '.join(g_rear)}")
+            if not isinstance(c, Mapping) or set(c) != {"deflection_m", "force_n"}:
+                raise error(f"{cw}: needs exactly deflection_m and force_n (lists, m and N, one spring)")
+            cols = {}
+            for k in ("deflection_m", "force_n"):
+                xs = c[k]
+                if not isinstance(xs, (list, tuple)) or len(xs) > 1000:
+                    raise error(f"{cw}.{k}: expected a list of at most 1000 numbers")
+                cols[k] = [number(x, f"{cw}.{k}[{i}]", error) for i, x in enumerate(xs)]
+            kw["spring_curves"][g] = cols
+    if "leaf_springs" in e:
+        leaves = e["leaf_springs"]
+        if not isinstance(leaves, Mapping):
+            raise error(f"{where}.leaf_springs: expected a table keyed by group ({', '.join(g_rear)})")
+        kw["leaf_springs"] = {}
+        for g, dims in leaves.items():
+            lw = f"{where}.leaf_springs.{g}"
+            if g not in g_rear:
+                raise error(f"{where}.leaf_springs: unknown group {_short(g)}; use {', '.join(g_rear)}")
+            if not isinstance(dims, Mapping) or set(dims) - set(LEAF_KEYS):
+                raise error(f"{lw}: expected a table with keys among {', '.join(LEAF_KEYS)}")
+            kw["leaf_springs"][g] = {k: number(v, f"{lw}.{k}", error, lo=0.0, hi=1000.0) for k, v in dims.items()}
+    for key, options in (("tractor_size", ("small", "large")), ("trailer_width", ("wide", "8ft"))):
+        if key in e:
+            if e[key] not in options:
+                raise error(f"{where}.{key}: must be {' or '.join(options)}, got {_short(e[key])}")
+            kw[key] = e[key]
+    for key, (lo, hi) in OPTIONAL_LENGTHS_M.items():
+        if e.get(key) is not None:
+            kw[key] = number(e[key], f"{where}.{key}", error, lo=lo, hi=hi, unit="m")
+    if "known_values" in e:
+        known = e["known_values"]
+        if not isinstance(known, Mapping):
+            raise error(f"{where}.known_values: expected a table symbol -> {{value, source}}")
+        kw["known_values"] = {}
+        for sym, kv in known.items():
+            kw_ = f"{where}.known_values.{_short(sym)}"
+            if not isinstance(sym, str) or not isinstance(kv, Mapping) or "value" not in kv:
+                raise error(f'{kw_}: expected {{value = <number, SI>, source = "..."}}')
+            item = dict(kv)
+            item["value"] = number(kv["value"], f"{kw_}.value", error)
+            if "precision_rel" in kv and kv["precision_rel"] is not None:
+                item["precision_rel"] = number(kv["precision_rel"], f"{kw_}.precision_rel", error, lo=0.0, hi=1.0)
+            if "source" in kv:
+                item["source"] = plain_text(kv["source"], f"{kw_}.source", error, max_len=300)
+            kw["known_values"][sym] = item
+    for key in set(e) - set(kw) - _CHECKED_ENTRIES:  # fields added later pass as they are; the estimate checks them
+        kw[key] = e[key]
+    return OperatorEntries(**kw)
+
+
+def _station(x: Any, where: str) -> dict[str, Any]:
+    st = dict(_mapping(x, where))
+    tare = st.get("pad_tare_n")
+    if isinstance(tare, Mapping):
+        for side in ("high", "low"):
+            if side in tare:
+                _num(tare[side], f"{where}.pad_tare_n.{side}", lo=0.0, hi=MAX_CHANNEL_N, unit="N")
+    elif tare is not None:
+        _num(tare, f"{where}.pad_tare_n", lo=0.0, hi=MAX_CHANNEL_N, unit="N")
+    for k in ("id", "name"):
+        if k in st and st[k] is not None:
+            plain_text(st[k], f"{where}.{k}", RecordingError, max_len=200)
+    return st
+
+
+def _inspection(x: Any, where: str) -> dict[str, Any]:
+    ins = dict(_mapping(x, where))
+    for k in ("vehicle_id", "plate", "operator", "vehicle_class"):
+        if k in ins and ins[k] is not None:
+            plain_text(ins[k], f"{where}.{k}", RecordingError, max_len=200)
+    return ins
 
 
 def recording_from_dict(d: Mapping[str, Any], source: str = "recording") -> Recording:
     if d.get("format") != FORMAT_NAME:
-        raise RecordingError(f"{source}: not a {FORMAT_NAME} file (format = {d.get('format')!r})")
-    if d.get("version") != FORMAT_VERSION:
+        raise RecordingError(f"{source}: not a {FORMAT_NAME} file (format = {_short(d.get('format'))})")
+    if d.get("version") != FORMAT_VERSION or isinstance(d.get("version"), bool):
         raise RecordingError(
-            f"{source}: recording version {d.get('version')!r} is not supported (this software reads "
+            f"{source}: recording version {_short(d.get('version'))} is not supported (this software reads "
             f"version {FORMAT_VERSION}); export it again with a matching station version"
         )
     for key in ("station", "inspection", "groups", "entries"):
         if key not in d:
             raise RecordingError(f"{source}: missing '{key}'")
     groups: list[GroupRecord] = []
-    for k, g in enumerate(d["groups"]):
+    for k, g in enumerate(_list(d["groups"], f"{source}: groups")):
         where = f"{source}: groups[{k}]"
         if not isinstance(g, Mapping):
             raise RecordingError(f"{where}: not an object")
         name = g.get("name")
-        if name not in GROUP_NAMES:
-            raise RecordingError(f"{where}: name must be one of {', '.join(GROUP_NAMES)}, got {name!r}")
+        if not isinstance(name, str) or name not in GROUP_NAMES:
+            raise RecordingError(f"{where}: name must be one of {', '.join(GROUP_NAMES)}, got {_short(name)}")
+        if name in (x.name for x in groups):
+            raise RecordingError(f"{where}: a second {name} group; each group appears once")
         axles = []
-        for j, a in enumerate(g.get("axles", [])):
+        for j, a in enumerate(_list(g.get("axles", []), f"{where}.axles")):
             aw = f"{where}.axles[{j}]"
+            a = _mapping(a, aw)
             tps = a.get("tyres_per_side")
-            if tps not in (1, 2):
-                raise RecordingError(f"{aw}: tyres_per_side must be 1 or 2, got {tps!r}")
+            if isinstance(tps, bool) or tps not in (1, 2):
+                raise RecordingError(f"{aw}: tyres_per_side must be 1 or 2, got {_short(tps)}")
             stp = a.get("spacing_to_previous_m")
             axles.append(
                 AxleGeometry(
-                    track_m=_num(a.get("track_m"), f"{aw}.track_m", positive=True),
-                    dual_spacing_m=_num(a.get("dual_spacing_m"), f"{aw}.dual_spacing_m"),
+                    track_m=_num(a.get("track_m"), f"{aw}.track_m", lo=TRACK_RANGE_M[0], hi=TRACK_RANGE_M[1], unit="m"),
+                    dual_spacing_m=_num(
+                        a.get("dual_spacing_m"),
+                        f"{aw}.dual_spacing_m",
+                        lo=DUAL_SPACING_RANGE_M[0],
+                        hi=DUAL_SPACING_RANGE_M[1],
+                        unit="m",
+                    ),
                     tyres_per_side=tps,
-                    inner_half_track_m=_num(a.get("inner_half_track_m"), f"{aw}.inner_half_track_m", positive=True),
-                    spacing_to_previous_m=None if stp is None else _num(stp, f"{aw}.spacing_to_previous_m"),
+                    inner_half_track_m=_num(
+                        a.get("inner_half_track_m"),
+                        f"{aw}.inner_half_track_m",
+                        lo=INNER_HALF_TRACK_RANGE_M[0],
+                        hi=INNER_HALF_TRACK_RANGE_M[1],
+                        unit="m",
+                    ),
+                    spacing_to_previous_m=None
+                    if stp is None
+                    else _num(
+                        stp,
+                        f"{aw}.spacing_to_previous_m",
+                        lo=AXLE_SPACING_RANGE_M[0],
+                        hi=AXLE_SPACING_RANGE_M[1],
+                        unit="m",
+                    ),
                 )
             )
         if not axles:
             raise RecordingError(f"{where}: no axles")
+        if len(axles) > 5:
+            raise RecordingError(f"{where}: {len(axles)} axles in one group; a group has at most 5")
         tilt = g.get("tilt")
+        reason = g.get("skipped_reason")
+        if reason is not None:
+            reason = plain_text(reason, f"{where}.skipped_reason", RecordingError, max_len=1000)
+        lo, hi = GROUP_LOAD_RANGE_N
         groups.append(
             GroupRecord(
                 name=name,
                 axles=tuple(axles),
-                zero_high_n=_num(g.get("zero_high_n"), f"{where}.zero_high_n"),
-                zero_low_n=_num(g.get("zero_low_n"), f"{where}.zero_low_n"),
+                zero_high_n=_num(g.get("zero_high_n"), f"{where}.zero_high_n", lo=lo, hi=hi, unit="N"),
+                zero_low_n=_num(g.get("zero_low_n"), f"{where}.zero_low_n", lo=lo, hi=hi, unit="N"),
                 tilt=None if tilt is None else _tilt_from(tilt, f"{where}.tilt"),
-                skipped_reason=g.get("skipped_reason"),
+                skipped_reason=reason,
+                tilt_attempts=_tilt_attempts(g.get("tilt_attempts", []), f"{where}.tilt_attempts"),
             )
         )
-    e = d["entries"]
-    if not isinstance(e, Mapping):
-        raise RecordingError(f"{source}: entries must be an object")
-    allowed = {f for f in OperatorEntries.__dataclass_fields__}
-    extra = set(e) - allowed
-    if extra:
-        raise RecordingError(f"{source}: unknown key(s) in entries: {', '.join(sorted(extra))}")
-    entries = OperatorEntries(**dict(e))
+    entries = entries_from_mapping(d["entries"], f"{source}: entries")
+    strip = _list(d.get("strip_events", []), f"{source}: strip_events")
+    truth = d.get("truth")
+    if truth is not None:
+        _mapping(truth, f"{source}: truth")
     return Recording(
-        station=dict(d["station"]),
-        inspection=dict(d["inspection"]),
+        station=_station(d["station"], f"{source}: station"),
+        inspection=_inspection(d["inspection"], f"{source}: inspection"),
         groups=tuple(groups),
         entries=entries,
-        strip_events=tuple(d.get("strip_events", ())),
-        truth=d.get("truth"),
+        strip_events=tuple(strip),
+        truth=truth,
     )
 
 
 def loads_recording(text: str, source: str = "recording") -> Recording:
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise RecordingError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    d = parse_json(text, source, RecordingError)
     if not isinstance(d, Mapping):
         raise RecordingError(f"{source}: top level must be a JSON object")
     return recording_from_dict(d, source)
@@ -238,8 +568,4 @@ def loads_recording(text: str, source: str = "recording") -> Recording:
 
 def load_recording(path: str | Path) -> Recording:
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RecordingError(f"cannot read recording {p}: {exc.strerror}") from None
-    return loads_recording(text, str(p))
+    return loads_recording(read_text(p, "recording", RecordingError), str(p))

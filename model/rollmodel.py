@@ -9,16 +9,22 @@ longitudinal statics (the fifth wheel load W5 and the frame shear WFR are consta
 shears at the joints (AY times those loads), exactly as in the report's program.
 
 Generalised coordinates per axle (SI, small or large angles alike):
-    y  lateral displacement of the axle's ground reference point (the lateral tyre deflection), m
+    y  lateral displacement of the axle's ground reference point over the outside tyres' contact patches (the
+       lateral tyre deflection; those patches stay on the ground, the listing's T - Y and T + A - Y), m
     h  rise of the axle (tyre deflection at the centre line decreases by h), m
     u  axle (unsprung) roll angle, rad, positive = rolling toward +y (outward in the turn, down-slope on a deck)
     s  suspension extension at the roll centre along the axle normal, m
     p  sprung-body roll angle, rad (p of axle 3 is the trailer roll, the path parameter)
 
-Equilibrium is stationarity of the total potential Pi(q; a) = elastic energy - work of constant loads, where the
-loads are gravity (-W) and the lateral inertia (+a W, a in g) of every mass and the fixed joint shears. The
-residual is grad Pi (15 equations, order y, h, u, s, p per axle), the Jacobian is its Hessian (symmetric, analytic)
-plus the column d(grad Pi)/da. docs/model.md derives every term.
+Equilibrium is the virtual-work balance of every force: the conservative part (springs, joints, gravity (-W) and
+lateral inertia (+a W, a in g) of every mass and the fixed joint shears) is the gradient of a potential; the
+tyres' ground forces act where the contact patches are (the outside patches stay on the ground while the axle moves
+over them by y), which is not a potential force. The residual has 15 equations (order y, h, u, s, p per axle), the
+Jacobian is analytic (not symmetric). docs/model.md derives every term.
+
+Conventions (`Conventions`, selected by name): "report" (default) is the listing's mechanics: the tractor frame never
+slips (line 2010) and the overturning stiffness counts the loaded outside tyres (x2 duals, x1 singles, lines
+600-640). The alternatives name our earlier choices: a slipping frame and KOVT counted for every tyre.
 
 Everything here is vectorised over a leading batch axis N; the single-vehicle solver uses N = 1.
 """
@@ -52,6 +58,41 @@ TILT_UNKNOWNS = np.arange(1, 16)  # every coordinate (a = tan(theta) prescribed)
 
 # tyre slots across an axle: inside outer, inside inner, outside inner, outside outer
 INSIDE_INNER = 1
+OUTSIDE = (False, False, True, True)  # the loaded outside tyres carry the lateral force; their patches stay put
+
+
+@dataclass(frozen=True)
+class Conventions:
+    """How the model reads the listing where a choice changes the answer (docs/validation.md, "Conventions")."""
+
+    name: str
+    frame: str  # "stuck": the listing's frame never slips (line 2010); "slipping": coulomb breakaway then KFR
+    kovt: str  # "outside": KOVT x loaded outside tyres (x2 duals, x1 singles); "all": x every tyre
+
+    def to_dict(self) -> dict[str, str]:
+        return {"name": self.name, "frame": self.frame, "kovt": self.kovt}
+
+
+CONVENTIONS: dict[str, Conventions] = {
+    "report": Conventions("report", "stuck", "outside"),
+    "slipping-frame": Conventions("slipping-frame", "slipping", "outside"),
+    "kovt-all-tyres": Conventions("kovt-all-tyres", "stuck", "all"),
+    "legacy": Conventions("legacy", "slipping", "all"),
+}
+DEFAULT_CONVENTIONS = "report"
+
+
+def conventions(name: str | Conventions | None = None) -> Conventions:
+    """The named conventions (None: the default, the report's). Raises ValueError naming the choices."""
+    if isinstance(name, Conventions):
+        return name
+    key = DEFAULT_CONVENTIONS if name is None else name
+    try:
+        return CONVENTIONS[key]
+    except KeyError:
+        raise ValueError(
+            f"unknown model conventions {key!r}: use one of {', '.join(repr(k) for k in CONVENTIONS)}"
+        ) from None
 
 
 def zi(axle: int, k: int) -> int:
@@ -86,11 +127,13 @@ class ModelArrays:
     spring_f: tuple[Array, Array, Array]  # per axle (N,K) force of the group's springs on one side, N
     kfr: Array  # (N,) frame torsional stiffness after breakaway, N.m/rad
     coul: Array  # (N,) frame friction moment, N.m
+    frame_slips: NDArray[np.bool_]  # (N,) False: the frame stays stuck (the report's convention)
     kstick: Array  # (N,) stuck-frame stiffness, N.m/rad
     m5: Array  # (N,) fifth wheel roll stiffness, N.m/rad
     lash: Array  # (N,) fifth wheel lash (free play from centre), rad
     msep: Array  # (N,) fifth wheel separation moment W5*FWR, N.m
     load_scale: Array  # (N,) factor on every weight (cos(theta) in tilt mode, else 1)
+    conventions: str = DEFAULT_CONVENTIONS  # name of the Conventions the arrays were built with
 
     @property
     def n(self) -> int:
@@ -114,8 +157,9 @@ def _pad_table(table: SpringTable, k: int, na: int) -> tuple[list[float], list[f
     return d, f
 
 
-def model_arrays(vehicles: Sequence[Vehicle]) -> ModelArrays:
-    """Stack vehicles into the solver's arrays (SI, weights in N)."""
+def model_arrays(vehicles: Sequence[Vehicle], conv: str | Conventions | None = None) -> ModelArrays:
+    """Stack vehicles into the solver's arrays (SI, weights in N) under the named conventions (default: report)."""
+    cv = conventions(conv)
     n = len(vehicles)
     if n == 0:
         raise ValueError("no vehicles")
@@ -154,8 +198,11 @@ def model_arrays(vehicles: Sequence[Vehicle]) -> ModelArrays:
             else:
                 tk[j, i, 1:3] = kt
                 ntyres = 2
-            kyt[j, i] = getattr(v, f"KYT{ax}") * ntyres * na[i]
-            kovt[j, i] = getattr(v, f"KOVT{ax}") * ntyres * na[i]
+            # the loaded outside tyres (x2 duals, x1 singles, each of NA axles) carry the lateral force (listing
+            # lines 330, 600-640, 2860-2910); KOVT as the conventions say
+            n_out = ntyres // 2
+            kyt[j, i] = getattr(v, f"KYT{ax}") * n_out * na[i]
+            kovt[j, i] = getattr(v, f"KOVT{ax}") * (n_out if cv.kovt == "outside" else ntyres) * na[i]
             krs[j, i] = getattr(v, f"KRS{ax}")
             S[j, i] = getattr(v, f"S{ax}")
             table: SpringTable = getattr(v, f"spring{ax}")
@@ -193,11 +240,13 @@ def model_arrays(vehicles: Sequence[Vehicle]) -> ModelArrays:
         spring_f=(sf[0], sf[1], sf[2]),
         kfr=np.array([v.KFR for v in vehicles]),
         coul=np.array([v.COULFR for v in vehicles]),
+        frame_slips=np.full(n, cv.frame == "slipping"),
         kstick=np.full(n, FRAME_STICK_STIFFNESS_NM_PER_RAD),
         m5=np.array([v.M5 for v in vehicles]),
         lash=np.array([v.LASH5 for v in vehicles]),
         msep=np.array([v.W5 * g * v.FWR for v in vehicles]),
         load_scale=np.ones(n),
+        conventions=cv.name,
     )
     return arrays
 
@@ -232,9 +281,9 @@ class _FloatOps:
         return x if x > 0.0 else 0.0
 
     @staticmethod
-    def spring(d: Sequence[float], f: Sequence[float], delta: float) -> tuple[float, float]:
+    def spring(d: Sequence[float], f: Sequence[float], delta: float, at: float) -> tuple[float, float]:
         k = len(d)
-        j = bisect.bisect_right(d, delta, 1, k - 1)  # segment j-1 .. j
+        j = bisect.bisect_right(d, at, 1, k - 1)  # segment j-1 .. j, chosen at compression `at`
         stiff = (f[j] - f[j - 1]) / (d[j] - d[j - 1])
         return f[j - 1] + (delta - d[j - 1]) * stiff, stiff
 
@@ -254,14 +303,15 @@ class _ArrayOps:
         return np.maximum(x, 0.0)
 
     @staticmethod
-    def spring(d_tab: Array, f_tab: Array, delta: Array) -> tuple[Array, Array]:
-        return spring_force(d_tab, f_tab, delta)
+    def spring(d_tab: Array, f_tab: Array, delta: Array, at: Array) -> tuple[Array, Array]:
+        return spring_force(d_tab, f_tab, delta, at)
 
 
-def spring_force(d_tab: Array, f_tab: Array, delta: Array) -> tuple[Array, Array]:
-    """Piecewise-linear spring: force (N) and stiffness (N/m) at compression delta (N,), end segments extended."""
+def spring_force(d_tab: Array, f_tab: Array, delta: Array, at: Array | None = None) -> tuple[Array, Array]:
+    """Piecewise-linear spring: force (N) and stiffness (N/m) at compression delta (N,), end segments extended;
+    the segment is the one holding compression `at` (default delta)."""
     k = d_tab.shape[1]
-    seg = (delta[:, None] >= d_tab[:, 1 : k - 1]).sum(axis=1)  # 0 .. k-2
+    seg = ((delta if at is None else at)[:, None] >= d_tab[:, 1 : k - 1]).sum(axis=1)  # 0 .. k-2
     rows = np.arange(d_tab.shape[0])
     d0 = d_tab[rows, seg]
     f0 = f_tab[rows, seg]
@@ -291,11 +341,13 @@ class Columns:
     spring_f: tuple[Any, Any, Any]
     kfr: Any
     coul: Any
+    frame_slips: Any
     kstick: Any
     m5: Any
     lash: Any
     msep: Any
     load_scale: Any
+    slots: tuple[tuple[int, ...], ...]  # per axle, the tyre slots with stiffness (singles use 2 of the 4)
 
 
 def columns(P: ModelArrays, scalar: bool = False) -> Columns:
@@ -334,28 +386,33 @@ def columns(P: ModelArrays, scalar: bool = False) -> Columns:
         spring_f=(table(P.spring_f[0]), table(P.spring_f[1]), table(P.spring_f[2])),
         kfr=c(P.kfr),
         coul=c(P.coul),
+        frame_slips=bool(P.frame_slips[0]) if scalar else P.frame_slips,
         kstick=c(P.kstick),
         m5=c(P.m5),
         lash=c(P.lash),
         msep=c(P.msep),
         load_scale=c(P.load_scale),
+        slots=tuple(tuple(j for j in range(4) if bool(np.any(P.tyre_k[:, i, j] > 0))) for i in range(3)),
     )
 
 
-def _frame_law(ops: Any, C: Columns, twist: Any) -> tuple[Any, Any]:
-    """Tractor frame moment (N.m) and stiffness for twist = rear minus front tractor roll (rad).
+def _frame_law(ops: Any, C: Columns | ModelArrays, twist: Any, at: Any = None) -> tuple[Any, Any]:
+    """Tractor frame moment (N.m) at twist = rear minus front tractor roll (rad), and its stiffness at twist `at`.
 
-    Stuck (stiff) until the coulomb friction moment is reached, then friction plus the elastic frame: a
-    continuous piecewise-linear law that, unlike the listing's line 2010, also lets the frame slip."""
+    Report convention (frame_slips False): stuck at the listing's 900 000 lb.in/deg for good (line 2010 sets it
+    at the first step and nothing resets it). Slipping convention: stuck until the coulomb friction moment is
+    reached, then friction plus the elastic frame (continuous, piecewise linear)."""
     t_break = C.coul / C.kstick
-    stuck = ops.absolute(twist) <= t_break
     sign = ops.sign(twist)
-    moment = ops.where(stuck, C.kstick * twist, sign * C.coul + C.kfr * (twist - sign * t_break))
-    return moment, ops.where(stuck, C.kstick, C.kfr)
+    slipped = (ops.absolute(twist) > t_break) & C.frame_slips
+    moment = ops.where(slipped, sign * C.coul + C.kfr * (twist - sign * t_break), C.kstick * twist)
+    if at is not None:
+        slipped = (ops.absolute(at) > t_break) & C.frame_slips
+    return moment, ops.where(slipped, C.kfr, C.kstick)
 
 
-def _fifth_wheel_law(ops: Any, C: Columns, rel: Any) -> tuple[Any, Any]:
-    """Fifth wheel roll moment (N.m) and stiffness at rel = trailer minus tractor-rear roll (rad).
+def _fifth_wheel_law(ops: Any, C: Columns | ModelArrays, rel: Any, at: Any = None) -> tuple[Any, Any]:
+    """Fifth wheel roll moment (N.m) at rel = trailer minus tractor-rear roll (rad), and its stiffness at `at`.
 
     The listing's K5 switching (lines 900-910, 2050-2080) read with consistent units: the plate is stiff (M5)
     until the moment reaches the separation moment W5 x FWR (one edge lifts), then the trailer rolls freely on
@@ -364,7 +421,8 @@ def _fifth_wheel_law(ops: Any, C: Columns, rel: Any) -> tuple[Any, Any]:
     t_sep = C.msep / C.m5
     stiff_part = ops.minimum(mag, t_sep) + ops.pos(mag - t_sep - C.lash)
     moment = ops.sign(rel) * C.m5 * stiff_part
-    stiff = ops.where((mag <= t_sep) | (mag > t_sep + C.lash), C.m5, 0.0 * C.m5)
+    m = mag if at is None else ops.absolute(at)
+    stiff = ops.where((m <= t_sep) | (m > t_sep + C.lash), C.m5, 0.0 * C.m5)
     return moment, stiff
 
 
@@ -381,40 +439,78 @@ def fifth_wheel_moment(P: ModelArrays, rel: Array) -> tuple[Array, Array]:
 # --- the equations ------------------------------------------------------------------------------
 
 
-def generic_equations(ops: Any, C: Columns, z: Sequence[Any], jac: dict[tuple[int, int], Any] | None) -> list[Any]:
-    """grad Pi (15 values) at z (16 values); if `jac` is a dict, the non-zero Jacobian entries are stored in
-    it keyed (equation, variable). Values are floats or (N,) arrays depending on the backend `ops`."""
+def generic_equations(
+    ops: Any,
+    C: Columns,
+    z: Sequence[Any],
+    jac: dict[tuple[int, int], Any] | None,
+    regime: Sequence[Any] | None = None,
+) -> list[Any]:
+    """Residual (15 values) at z (16 values); if `jac` is a dict, the non-zero Jacobian entries are stored in it
+    keyed (equation, variable). Values are floats or (N,) arrays depending on the backend `ops`.
+
+    `regime` (a state like z): take the piecewise laws' segments (springs, tyre contact, frame and fifth wheel)
+    at that state instead of at z, as the listing's incremental scheme does (its switches lag one step)."""
     a = z[IDX_A]
     G: list[Any] = [0.0] * N_EQ
     ls = C.load_scale
+    zr = z if regime is None else regime
     for i in range(3):
-        y, h, u, s, p = (z[zi(i, k)] for k in range(5))
+        o = 1 + 5 * i
+        y, h, u, s, p = z[o], z[o + 1], z[o + 2], z[o + 3], z[o + 4]
         cu, su = ops.cos(u), ops.sin(u)
         cp, sp = ops.cos(p), ops.sin(p)
         d0t = C.d0t[i]
-        # tyres (vertical): delta_j = d0t cos u + p_j sin u - h, force k_j max(delta, 0)
+        kyt = C.kyt[i]
+        # tyres: vertical ground force F_j = k_j max(delta_j, 0) at the patch, horizontal offset X_j from the
+        # axle's ground reference point; the outside patches stay on the ground, so the axle point above them
+        # is at x_j = p_j - y along the axle (listing T - Y, T + A - Y); the inside ones move with the axle
         g_h = 0.0 * h
-        g_u = C.kovt[i] * u
+        g_u = C.kovt[i] * u - kyt * y * h  # lateral ground force -kyt y acts at the ground, h below the reference
+        H_hy = 0.0 * h
         H_hh = 0.0 * h
         H_hu = 0.0 * h
+        H_uy = -kyt * h
+        H_uh = -kyt * y
         H_uu = C.kovt[i] + 0.0 * h
-        for j in range(4):
+        if regime is not None:
+            ur, hr_, yr = zr[zi(i, 2)], zr[zi(i, 1)], zr[zi(i, 0)]
+            cur, sur = ops.cos(ur), ops.sin(ur)
+        for j in C.slots[i]:
             tpj, tkj = C.tyre_p[i][j], C.tyre_k[i][j]
-            dlt = d0t * cu + tpj * su - h
-            kon = ops.where(dlt > 0.0, tkj, 0.0 * tkj)
+            out = OUTSIDE[j]
+            x = tpj - y if out else tpj
+            dlt = d0t * cu + x * su - h
+            if regime is None:
+                kon = ops.where(dlt > 0.0, tkj, 0.0 * tkj)
+            else:
+                xr = tpj - yr if out else tpj
+                kon = ops.where(d0t * cur + xr * sur - hr_ > 0.0, tkj, 0.0 * tkj)
             F = kon * dlt
-            ddu = tpj * cu - d0t * su
+            X = x * cu - d0t * su
+            dz = d0t * cu + x * su
             g_h = g_h - F
-            g_u = g_u + F * ddu
+            g_u = g_u + F * X
             H_hh = H_hh + kon
-            H_hu = H_hu - kon * ddu
-            H_uu = H_uu + kon * ddu * ddu - F * (d0t * cu + tpj * su)
+            H_hu = H_hu - kon * X
+            H_uh = H_uh - kon * X
+            H_uu = H_uu + kon * X * X - F * dz
+            if out:
+                H_hy = H_hy + kon * su
+                H_uy = H_uy - kon * su * X - F * cu
         # springs: compression d0s - s +/- S sin(p - u) (outside +)
         r = p - u
         cr, sr = ops.cos(r), ops.sin(r)
         S = C.S[i]
-        Fo, Ko = ops.spring(C.spring_d[i], C.spring_f[i], C.d0s[i] - s + S * sr)
-        Fi, Ki = ops.spring(C.spring_d[i], C.spring_f[i], C.d0s[i] - s - S * sr)
+        dfo = C.d0s[i] - s + S * sr
+        dfi = C.d0s[i] - s - S * sr
+        if regime is None:
+            ato, ati = dfo, dfi
+        else:
+            srr = ops.sin(zr[zi(i, 4)] - zr[zi(i, 2)])
+            ato, ati = C.d0s[i] - zr[zi(i, 3)] + S * srr, C.d0s[i] - zr[zi(i, 3)] - S * srr
+        Fo, Ko = ops.spring(C.spring_d[i], C.spring_f[i], dfo, ato)
+        Fi, Ki = ops.spring(C.spring_d[i], C.spring_f[i], dfi, ati)
         couple = (Fo - Fi) * S * cr
         krs = C.krs[i]
         # constant loads: potential WU[-a(y + R sin u) + h + R cos u] + SW[-a(y + (HR+s) sin u) + h + (HR+s) cos u]
@@ -423,7 +519,7 @@ def generic_equations(ops: Any, C: Columns, z: Sequence[Any], jac: dict[tuple[in
         SW = C.SW[i] * ls
         Q = C.Q[i] * ls
         lev = SW * (C.HR[i] + s) + C.WU[i] * ls * C.R[i]
-        G[ei(i, 0)] = C.kyt[i] * y - a * W
+        G[ei(i, 0)] = kyt * y - a * W
         G[ei(i, 1)] = g_h + W
         G[ei(i, 2)] = g_u - couple - krs * r - lev * (a * cu + su)
         G[ei(i, 3)] = SW * (cu - a * su) - (Fo + Fi)
@@ -432,14 +528,16 @@ def generic_equations(ops: Any, C: Columns, z: Sequence[Any], jac: dict[tuple[in
             continue
         Hrr = (Ko + Ki) * S * S * cr * cr - (Fo - Fi) * S * sr + krs
         H_sp = -(Ko - Ki) * S * cr
-        Y, Hh, U, Sx, Px = (zi(i, k) for k in range(5))
-        eY, eH, eU, eS, eP = (ei(i, k) for k in range(5))
+        Y, Hh, U, Sx, Px = o, o + 1, o + 2, o + 3, o + 4
+        eY, eH, eU, eS, eP = o - 1, o, o + 1, o + 2, o + 3
         H_su = -H_sp - SW * (a * cu + su)
         H_pu = -Hrr
-        jac[eY, Y] = C.kyt[i] + 0.0 * y
+        jac[eY, Y] = kyt + 0.0 * y
+        jac[eH, Y] = H_hy
         jac[eH, Hh] = H_hh
         jac[eH, U] = H_hu
-        jac[eU, Hh] = H_hu
+        jac[eU, Y] = H_uy
+        jac[eU, Hh] = H_uh
         jac[eU, U] = H_uu + Hrr + lev * (a * su - cu)
         jac[eS, Sx] = Ko + Ki
         jac[eS, Px] = H_sp
@@ -455,8 +553,13 @@ def generic_equations(ops: Any, C: Columns, z: Sequence[Any], jac: dict[tuple[in
         jac[eP, IDX_A] = -Q * cp
     # frame between p1 and p2, fifth wheel between p2 and p3
     p1, p2, p3 = z[zi(0, 4)], z[zi(1, 4)], z[zi(2, 4)]
-    m_fr, k_fr = _frame_law(ops, C, p2 - p1)
-    m_5, k_5 = _fifth_wheel_law(ops, C, p3 - p2)
+    if regime is None:
+        m_fr, k_fr = _frame_law(ops, C, p2 - p1)
+        m_5, k_5 = _fifth_wheel_law(ops, C, p3 - p2)
+    else:
+        r1, r2, r3 = zr[zi(0, 4)], zr[zi(1, 4)], zr[zi(2, 4)]
+        m_fr, k_fr = _frame_law(ops, C, p2 - p1, r2 - r1)
+        m_5, k_5 = _fifth_wheel_law(ops, C, p3 - p2, r3 - r2)
     e1, e2, e3 = ei(0, 4), ei(1, 4), ei(2, 4)
     G[e1] = G[e1] - m_fr
     G[e2] = G[e2] + m_fr - m_5
@@ -473,18 +576,125 @@ def generic_equations(ops: Any, C: Columns, z: Sequence[Any], jac: dict[tuple[in
     return G
 
 
+_FILL_CACHE: dict[tuple[tuple[int, int], ...], tuple[Array, Array]] = {}
+
+
+_AX = np.arange(3)
+_OUT3 = np.array(OUTSIDE, dtype=float)[None, None, :]
+
+
 def equations(P: ModelArrays, z: Array, want_jacobian: bool = True) -> tuple[Array, Array | None]:
-    """Residual grad Pi (N,15) and Jacobian d(grad Pi)/dz (N,15,16) at states z (N,16), vectorised."""
+    """Residual (N,15) and Jacobian d(residual)/dz (N,15,16) at states z (N,16), vectorised over vehicles, axles and
+    tyres at once (the same equations as `generic_equations`, which the tests compare it with)."""
+    n = z.shape[0]
+    q = z[:, 1:16].reshape(n, 3, 5)
+    a = z[:, IDX_A][:, None]
+    y, h, u, s, p = q[:, :, 0], q[:, :, 1], q[:, :, 2], q[:, :, 3], q[:, :, 4]
+    cu, su, cp, sp = np.cos(u), np.sin(u), np.cos(p), np.sin(p)
+    ls = P.load_scale[:, None]
+    d0t, kyt, kovt = P.d0t, P.kyt, P.kovt
+    x = P.tyre_p - _OUT3 * y[:, :, None]
+    cu3, su3 = cu[:, :, None], su[:, :, None]
+    dlt = d0t[:, :, None] * cu3 + x * su3 - h[:, :, None]
+    kon = np.where(dlt > 0.0, P.tyre_k, 0.0)
+    F = kon * dlt
+    X = x * cu3 - d0t[:, :, None] * su3
+    r = p - u
+    cr, sr = np.cos(r), np.sin(r)
+    S = P.S
+    Fo, Ko, Fi, Ki = (np.empty((n, 3)) for _ in range(4))
+    for i in range(3):
+        Fo[:, i], Ko[:, i] = spring_force(P.spring_d[i], P.spring_f[i], P.d0s[:, i] - s[:, i] + S[:, i] * sr[:, i])
+        Fi[:, i], Ki[:, i] = spring_force(P.spring_d[i], P.spring_f[i], P.d0s[:, i] - s[:, i] - S[:, i] * sr[:, i])
+    couple = (Fo - Fi) * S * cr
+    W, SW, Q = P.W * ls, P.SW * ls, P.Q * ls
+    lev = SW * (P.HR + s) + P.WU * ls * P.R
+    G = np.empty((n, 3, 5))
+    G[:, :, 0] = kyt * y - a * W
+    G[:, :, 1] = W - F.sum(axis=2)
+    G[:, :, 2] = kovt * u - kyt * y * h + (F * X).sum(axis=2) - couple - P.krs * r - lev * (a * cu + su)
+    G[:, :, 3] = SW * (cu - a * su) - (Fo + Fi)
+    G[:, :, 4] = couple + P.krs * r - Q * (a * cp + sp)
+    p1, p2, p3 = p[:, 0], p[:, 1], p[:, 2]
+    m_fr, k_fr = _frame_law(_ArrayOps, P, p2 - p1)  # P has the joint columns under the same names
+    m_5, k_5 = _fifth_wheel_law(_ArrayOps, P, p3 - p2)
+    G[:, 0, 4] -= m_fr
+    G[:, 1, 4] += m_fr - m_5
+    G[:, 2, 4] += m_5
+    Garr = G.reshape(n, 15)
+    if not want_jacobian:
+        return Garr, None
+    J = np.zeros((n, 3, 5, N_Z))
+    col = 1 + 5 * _AX  # column of y per axle
+    kX = (kon * X).sum(axis=2)
+    out_k = (kon * _OUT3).sum(axis=2)
+    Hrr = (Ko + Ki) * S * S * cr * cr - (Fo - Fi) * S * sr + P.krs
+    H_sp = -(Ko - Ki) * S * cr
+    H_su = -H_sp - SW * (a * cu + su)
+    J[:, _AX, 0, col] = kyt
+    J[:, _AX, 0, 0] = -W
+    J[:, _AX, 1, col] = out_k * su
+    J[:, _AX, 1, col + 1] = kon.sum(axis=2)
+    J[:, _AX, 1, col + 2] = -kX
+    J[:, _AX, 2, col] = -kyt * h + (_OUT3 * (-kon * su3 * X - F * cu3)).sum(axis=2)
+    J[:, _AX, 2, col + 1] = -kX - kyt * y
+    J[:, _AX, 2, col + 2] = (
+        kovt + (kon * X * X - F * (d0t[:, :, None] * cu3 + x * su3)).sum(axis=2) + Hrr + lev * (a * su - cu)
+    )
+    J[:, _AX, 2, col + 3] = H_su
+    J[:, _AX, 2, col + 4] = -Hrr
+    J[:, _AX, 2, 0] = -lev * cu
+    J[:, _AX, 3, col + 2] = H_su
+    J[:, _AX, 3, col + 3] = Ko + Ki
+    J[:, _AX, 3, col + 4] = H_sp
+    J[:, _AX, 3, 0] = -SW * su
+    J[:, _AX, 4, col + 2] = -Hrr
+    J[:, _AX, 4, col + 3] = H_sp
+    J[:, _AX, 4, col + 4] = Hrr + Q * (a * sp - cp)
+    J[:, _AX, 4, 0] = -Q * cp
+    v1, v2, v3 = zi(0, 4), zi(1, 4), zi(2, 4)
+    J[:, 0, 4, v1] += k_fr
+    J[:, 0, 4, v2] -= k_fr
+    J[:, 1, 4, v1] -= k_fr
+    J[:, 1, 4, v2] += k_fr + k_5
+    J[:, 1, 4, v3] -= k_5
+    J[:, 2, 4, v2] -= k_5
+    J[:, 2, 4, v3] += k_5
+    return Garr, J.reshape(n, N_EQ, N_Z)
+
+
+def equations_generic(P: ModelArrays, z: Array, want_jacobian: bool = True) -> tuple[Array, Array | None]:
+    """`equations` by `generic_equations` on the numpy backend (the reference the fast form is tested against)."""
     n = z.shape[0]
     jac: dict[tuple[int, int], Any] | None = {} if want_jacobian else None
     G = generic_equations(_ArrayOps, columns(P), [z[:, k] for k in range(N_Z)], jac)
     Garr = np.stack([np.broadcast_to(g, (n,)) for g in G], axis=1)
     if jac is None:
         return Garr, None
+    keys = tuple(jac)
+    idx = _FILL_CACHE.get(keys)
+    if idx is None:
+        idx = _FILL_CACHE[keys] = (np.array([k[0] for k in keys]), np.array([k[1] for k in keys]))
     J = np.zeros((n, N_EQ, N_Z))
-    for (e, v), val in jac.items():
-        J[:, e, v] = val
+    J[:, idx[0], idx[1]] = np.stack([np.broadcast_to(v, (n,)) for v in jac.values()], axis=1)
     return Garr, J
+
+
+def _fill(jac: dict[tuple[int, int], Any]) -> Array:
+    """The dense (15,16) Jacobian from its scalar entries (the index arrays of a key order are cached)."""
+    keys = tuple(jac)
+    idx = _FILL_CACHE.get(keys)
+    if idx is None:
+        idx = _FILL_CACHE[keys] = (np.array([k[0] for k in keys]), np.array([k[1] for k in keys]))
+    J = np.zeros((N_EQ, N_Z))
+    J[idx] = list(jac.values())
+    return J
+
+
+def _contact_offsets(C: Columns, i: int, y: float, u: float) -> list[float]:
+    """Horizontal offsets X_j (m) of axle i's tyre patches from its ground reference point (scalar columns)."""
+    cu, su = math.cos(u), math.sin(u)
+    return [(C.tyre_p[i][j] - (y if OUTSIDE[j] else 0.0)) * cu - C.d0t[i] * su for j in range(4)]
 
 
 class ScalarSystem:
@@ -498,27 +708,32 @@ class ScalarSystem:
     def residual(self, z: Array) -> Array:
         return np.array(generic_equations(_FloatOps, self.C, z.tolist(), None))
 
-    def residual_jacobian(self, z: Array) -> tuple[Array, Array]:
+    def residual_jacobian(self, z: Array, regime: Array | None = None) -> tuple[Array, Array]:
         jac: dict[tuple[int, int], Any] = {}
-        G = generic_equations(_FloatOps, self.C, z.tolist(), jac)
-        J = np.zeros((N_EQ, N_Z))
-        for (e, v), val in jac.items():
-            J[e, v] = val
-        return np.array(G), J
+        G = generic_equations(_FloatOps, self.C, z.tolist(), jac, None if regime is None else regime.tolist())
+        return np.array(G), _fill(jac)
+
+    def deflections(self, z: Array) -> list[list[float]]:
+        """Tyre deflections per axle and slot (3 x 4), m (negative: off the ground)."""
+        C = self.C
+        out = []
+        for i in range(3):
+            y, h, u = float(z[zi(i, 0)]), float(z[zi(i, 1)]), float(z[zi(i, 2)])
+            cu, su = math.cos(u), math.sin(u)
+            out.append([C.d0t[i] * cu + (C.tyre_p[i][j] - (y if OUTSIDE[j] else 0.0)) * su - h for j in range(4)])
+        return out
 
     def tyre_forces(self, z: Array) -> list[list[float]]:
         """Ground-normal tyre forces per axle and slot (3 x 4), N."""
         C = self.C
-        out = []
-        for i in range(3):
-            h, u = float(z[zi(i, 1)]), float(z[zi(i, 2)])
-            cu, su = math.cos(u), math.sin(u)
-            row = []
-            for j in range(4):
-                d = C.d0t[i] * cu + C.tyre_p[i][j] * su - h
-                row.append(C.tyre_k[i][j] * d if d > 0 else 0.0)
-            out.append(row)
-        return out
+        return [
+            [C.tyre_k[i][j] * d if d > 0 else 0.0 for j, d in enumerate(row)]
+            for i, row in enumerate(self.deflections(z))
+        ]
+
+    def contact_offsets(self, z: Array) -> list[list[float]]:
+        """Horizontal offsets (m) of every tyre patch from its axle's ground reference point (3 x 4)."""
+        return [_contact_offsets(self.C, i, float(z[zi(i, 0)]), float(z[zi(i, 2)])) for i in range(3)]
 
     def lift_margins(self, z: Array) -> list[float]:
         """Inner inside tyre deflection over its static value per axle: 1 at rest, 0 at wheel lift."""
@@ -528,6 +743,15 @@ class ScalarSystem:
             h, u = float(z[zi(i, 1)]), float(z[zi(i, 2)])
             out.append((C.d0t[i] * math.cos(u) + C.tyre_p[i][INSIDE_INNER] * math.sin(u) - h) / C.d0t[i])
         return out
+
+    def margin_gradient(self, z: Array, i: int) -> Array:
+        """d(lift margin of axle i)/dz (16,)."""
+        C = self.C
+        u = float(z[zi(i, 2)])
+        g = np.zeros(N_Z)
+        g[zi(i, 1)] = -1.0 / C.d0t[i]
+        g[zi(i, 2)] = (C.tyre_p[i][INSIDE_INNER] * math.cos(u) - C.d0t[i] * math.sin(u)) / C.d0t[i]
+        return g
 
     def joint_moments(self, z: Array) -> tuple[float, float]:
         """(fifth wheel moment, frame moment), N.m."""
@@ -582,24 +806,49 @@ def relative_residual(P: ModelArrays, z: Array) -> Array:
     return np.max(np.abs(G) / residual_scale(P), axis=1)
 
 
+_OUT = np.array(OUTSIDE, dtype=float)
+
+
 def tyre_deflections(P: ModelArrays, z: Array) -> Array:
     """Tyre deflections (N,3,4), m (negative = off the ground)."""
     out = np.empty((z.shape[0], 3, 4))
     for i in range(3):
-        h, u = z[:, zi(i, 1)], z[:, zi(i, 2)]
-        out[:, i, :] = P.d0t[:, i, None] * np.cos(u)[:, None] + P.tyre_p[:, i, :] * np.sin(u)[:, None] - h[:, None]
+        y, h, u = z[:, zi(i, 0)], z[:, zi(i, 1)], z[:, zi(i, 2)]
+        x = P.tyre_p[:, i, :] - _OUT[None, :] * y[:, None]
+        out[:, i, :] = P.d0t[:, i, None] * np.cos(u)[:, None] + x * np.sin(u)[:, None] - h[:, None]
     return out
 
 
 def lift_margins(P: ModelArrays, z: Array) -> Array:
     """Deflection of the inner tyre on the inside (high) side of each axle over its static value (N,3):
     1 at rest, 0 when the axle's inside wheels leave the ground."""
-    return tyre_deflections(P, z)[:, :, INSIDE_INNER] / P.d0t
+    out = np.empty((z.shape[0], 3))
+    for i in range(3):
+        h, u = z[:, zi(i, 1)], z[:, zi(i, 2)]
+        d0 = P.d0t[:, i]
+        out[:, i] = (d0 * np.cos(u) + P.tyre_p[:, i, INSIDE_INNER] * np.sin(u) - h) / d0
+    return out
 
 
 def tyre_forces(P: ModelArrays, z: Array) -> Array:
     """Ground-normal tyre forces (N,3,4), N."""
-    return np.where(tyre_deflections(P, z) > 0, P.tyre_k * tyre_deflections(P, z), 0.0)
+    d = tyre_deflections(P, z)
+    return np.where(d > 0, P.tyre_k * d, 0.0)
+
+
+def solve_each(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve A[k] x[k] = b[k] for a stack (m,16,16), (m,16); a singular matrix gets its least-squares step without
+    changing anyone else's (each vehicle's answer must not depend on which others share its batch)."""
+    try:
+        return np.asarray(np.linalg.solve(A, b[:, :, None])[:, :, 0])
+    except np.linalg.LinAlgError:
+        out = np.empty_like(b)
+        for k in range(A.shape[0]):
+            try:
+                out[k] = np.linalg.solve(A[k], b[k])
+            except np.linalg.LinAlgError:
+                out[k] = np.linalg.lstsq(A[k], b[k], rcond=None)[0]
+        return out
 
 
 def newton(
@@ -609,7 +858,7 @@ def newton(
     tol: float = 1e-11,
     max_iter: int = 40,
 ) -> tuple[Array, Index]:
-    """Solve grad Pi = 0 for the columns `unknowns` of z (the others are prescribed), from the guess z.
+    """Solve the equilibrium for the columns `unknowns` of z (the others are prescribed), from the guess z.
 
     Returns (z, converged (N,) bool). Damped: a step that does not reduce the residual is halved, down to
     1/32; if none reduces it the full step is taken (a kink of the piecewise-linear laws), and Newton goes on.
@@ -626,12 +875,7 @@ def newton(
             break
         act = np.flatnonzero(~done)
         Ja = J[act][:, :, unknowns]
-        try:
-            dx = np.linalg.solve(Ja, -G[act][:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:
-            # one singular Jacobian (a lifted tyre, a separated fifth wheel) must not cost the whole batch a
-            # per-vehicle loop: the stacked pseudo-inverse is the least-squares step for all at once
-            dx = (np.linalg.pinv(Ja, rcond=1e-13) @ -G[act][:, :, None])[:, :, 0]
+        dx = solve_each(Ja, -G[act])
         Pa = subset(P, act)
         z_act = z[act]
         new_z = z_act.copy()
@@ -666,8 +910,10 @@ def _subset(P: ModelArrays, mask: Index) -> ModelArrays:
         val = getattr(P, name)
         if isinstance(val, tuple):
             kw[name] = tuple(x[mask] for x in val)
-        else:
+        elif isinstance(val, np.ndarray):
             kw[name] = val[mask]
+        else:
+            kw[name] = val
     return ModelArrays(**kw)
 
 
@@ -679,3 +925,17 @@ def subset(P: ModelArrays, mask: Index) -> ModelArrays:
         b[m] = True
         m = b
     return _subset(P, m)
+
+
+def repeat(P: ModelArrays, n: int) -> ModelArrays:
+    """Every vehicle of P repeated n times (np.repeat order)."""
+    kw: dict[str, Any] = {}
+    for name in P.__dataclass_fields__:
+        val = getattr(P, name)
+        if isinstance(val, tuple):
+            kw[name] = tuple(np.repeat(x, n, axis=0) for x in val)
+        elif isinstance(val, np.ndarray):
+            kw[name] = np.repeat(val, n, axis=0)
+        else:
+            kw[name] = val
+    return ModelArrays(**kw)

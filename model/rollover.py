@@ -1,10 +1,13 @@
 """Static rollover threshold of a tractor-semitrailer: exact path solver, the report's incremental scheme,
 and a batch API for many perturbed vehicles.
 
-The path is parametrised by the trailer sprung-mass roll angle (as the report does: the lateral acceleration
-can fall back along it). At every point the full nonlinear equilibrium of model.rollmodel is solved by Newton
-to a relative residual below 1e-11; each wheel-lift event (the inside wheels of an axle group leaving the
-ground) is located by root finding on the trailer roll, so the answer does not depend on the path step.
+The path starts at the static state and is followed by pseudo-arclength continuation (model.continuation) in the
+direction of increasing trailer sprung-mass roll, as the report increments it; unlike a march in trailer roll it
+goes on where the trailer roll turns back (a fold, e.g. while the fifth wheel works through its lash). At every
+point the full nonlinear equilibrium of model.rollmodel is solved by Newton to a relative residual below 1e-11;
+each wheel-lift event (the inside wheels of an axle group leaving the ground) is located by Newton on the
+equations plus "margin = 0", so the answer does not depend on the path step. Every result names the model
+conventions (model.rollmodel.CONVENTIONS) that produced it.
 """
 
 from __future__ import annotations
@@ -14,18 +17,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from . import rollmodel as rm
-from .rigid import coupled_rigid_threshold
+from .continuation import (
+    CORRECTOR_ITER,
+    LIFT_TOL,
+    LOCATE_FRACTION,
+    MAX_DEVIATION,
+    MIN_STEP_FRACTION,
+    TOL,
+    arc_weights,
+    dips_many,
+    equilibrium_path,
+    initial_step,
+)
 from .units import DEG
 from .vehicle import Vehicle
 
 AXLE_NAMES = ("front", "tractor rear", "trailer")
-DEFAULT_STEP_DEG = 0.25
+DEFAULT_STEP_DEG = 0.5
 MAX_TRAILER_ROLL_DEG = 20.0
-MARCH_NEWTON_ITER = 12
-EVENT_XTOL_RAD = 1e-7  # ~6e-6 deg of trailer roll: far below 1e-4 g
 
 
 class SolverError(RuntimeError):
@@ -44,9 +55,10 @@ class PathPoint:
     ay_g: float
     sprung_roll_rad: tuple[float, float, float]
     unsprung_roll_rad: tuple[float, float, float]
+    lateral_deflection_m: tuple[float, float, float]  # axle over its outside tyres' patches (listing Y1..Y3)
     inside_load_n: tuple[float, float, float]  # ground-normal tyre loads, inside (high) side, per axle group
     outside_load_n: tuple[float, float, float]
-    net_roll_moment_nm: tuple[float, float, float]  # tyre vertical forces about each axle centre
+    net_roll_moment_nm: tuple[float, float, float]  # tyre vertical forces about each axle centre (listing NRM)
     fifth_wheel_moment_nm: float
     frame_moment_nm: float
     residual: float  # largest relative equilibrium residual
@@ -58,6 +70,7 @@ class PathPoint:
             "ay_g": self.ay_g,
             "sprung_roll_deg": [x / DEG for x in self.sprung_roll_rad],
             "unsprung_roll_deg": [x / DEG for x in self.unsprung_roll_rad],
+            "lateral_deflection_m": list(self.lateral_deflection_m),
             "inside_load_n": list(self.inside_load_n),
             "outside_load_n": list(self.outside_load_n),
             "net_roll_moment_nm": list(self.net_roll_moment_nm),
@@ -93,6 +106,7 @@ class RollResult:
     max_ay_trailer_roll_rad: float
     path: tuple[PathPoint, ...] = field(repr=False)
     lifts: tuple[WheelLift, ...] = ()
+    conventions: str = rm.DEFAULT_CONVENTIONS
 
     @property
     def threshold_g(self) -> float:
@@ -106,6 +120,7 @@ class RollResult:
         un = self.unstable
         return {
             "method": self.method,
+            "conventions": rm.conventions(self.conventions).to_dict(),
             "step_deg": self.step_rad / DEG,
             "first_wheel_lift": None
             if fwl is None
@@ -126,157 +141,90 @@ class RollResult:
 # --- one vehicle -----------------------------------------------------------------------------------
 
 
-def _point(sysm: rm.ScalarSystem, z: np.ndarray, event: str | None = None) -> PathPoint:
+def _point(sysm: rm.ScalarSystem, z: np.ndarray, event: str | None = None, residual: float | None = None) -> PathPoint:
     F = sysm.tyre_forces(z)
     m5, mfr = sysm.joint_moments(z)
-    P = sysm.P
+    C = sysm.C
+
+    def nrm(i: int) -> float:
+        y, u = float(z[rm.zi(i, 0)]), float(z[rm.zi(i, 2)])
+        lever = [C.tyre_p[i][j] - (y if rm.OUTSIDE[j] else 0.0) for j in range(4)]
+        return sum(F[i][j] * lever[j] for j in range(4)) * math.cos(u)
+
     return PathPoint(
         trailer_roll_rad=float(z[rm.IDX_P3]),
         ay_g=float(z[rm.IDX_A]),
         sprung_roll_rad=(float(z[rm.zi(0, 4)]), float(z[rm.zi(1, 4)]), float(z[rm.zi(2, 4)])),
         unsprung_roll_rad=(float(z[rm.zi(0, 2)]), float(z[rm.zi(1, 2)]), float(z[rm.zi(2, 2)])),
+        lateral_deflection_m=(float(z[rm.zi(0, 0)]), float(z[rm.zi(1, 0)]), float(z[rm.zi(2, 0)])),
         inside_load_n=(F[0][0] + F[0][1], F[1][0] + F[1][1], F[2][0] + F[2][1]),
         outside_load_n=(F[0][2] + F[0][3], F[1][2] + F[1][3], F[2][2] + F[2][3]),
-        net_roll_moment_nm=tuple(  # type: ignore[arg-type]
-            sum(F[i][j] * float(P.tyre_p[0, i, j]) for j in range(4)) * math.cos(float(z[rm.zi(i, 2)]))
-            for i in range(3)
-        ),
+        net_roll_moment_nm=(nrm(0), nrm(1), nrm(2)),
         fifth_wheel_moment_nm=m5,
         frame_moment_nm=mfr,
-        residual=sysm.relative_residual(z),
+        residual=sysm.relative_residual(z) if residual is None else residual,
         event=event,
     )
 
 
-class _PathSolver:
-    """Equilibrium of one vehicle at a prescribed trailer roll, warm-started (fast scalar backend)."""
+def _lift_event(i: int) -> str:
+    return f"inside wheels of axle {i + 1} ({AXLE_NAMES[i]}) leave the ground"
 
-    def __init__(self, P: rm.ModelArrays):
-        self.sys = rm.ScalarSystem(P)
 
-    def solve(self, p3: float, guess: np.ndarray) -> np.ndarray | None:
-        z = guess.copy()
-        z[rm.IDX_P3] = p3
-        out, ok = self.sys.newton(z, rm.PATH_UNKNOWNS)
-        return out if ok else None
-
-    def solve_between(self, x: float, x0: float, z0: np.ndarray, x1: float, z1: np.ndarray) -> np.ndarray:
-        """Equilibrium at trailer roll x in [x0, x1], from the interpolated state, else by continuation from z0."""
-        z = self.solve(x, z0 + (x - x0) / (x1 - x0) * (z1 - z0))
-        for n in (4, 16, 64):
-            if z is not None:
-                return z
-            zc: np.ndarray | None = z0
-            for k in range(1, n + 1):
-                assert zc is not None
-                zc = self.solve(x0 + (x - x0) * k / n, zc)
-                if zc is None:
-                    break
-            z = zc
-        if z is None:
-            raise SolverError("equilibrium lost while locating a wheel lift")
-        return z
-
-    def margins(self, z: np.ndarray) -> list[float]:
-        return self.sys.lift_margins(z)
+def static_state(sysm: rm.ScalarSystem, title: str) -> np.ndarray:
+    z0, ok = sysm.newton(np.zeros(rm.N_Z), rm.PATH_UNKNOWNS)
+    if not ok:
+        raise SolverError(f"{title}: no static equilibrium at zero roll: check the spring tables")
+    return z0
 
 
 def solve_exact(
     vehicle: Vehicle,
     step_deg: float = DEFAULT_STEP_DEG,
     max_trailer_roll_deg: float = MAX_TRAILER_ROLL_DEG,
+    conventions: str | rm.Conventions | None = None,
 ) -> RollResult:
-    """Exact equilibrium path to instability; lift events by root finding (independent of `step_deg`)."""
+    """Exact equilibrium path to instability; lift events located exactly (independent of `step_deg`)."""
     if not step_deg > 0:
         raise ValueError("step_deg must be positive")
-    P = rm.model_arrays([vehicle])
-    solver = _PathSolver(P)
+    cv = rm.conventions(conventions)
+    sysm = rm.ScalarSystem(rm.model_arrays([vehicle], cv))
     step = step_deg * DEG
-    z0 = solver.solve(0.0, np.zeros(rm.N_Z))
-    if z0 is None:
-        raise SolverError(f"{vehicle.title}: no static equilibrium at zero roll: check the spring tables")
-    path: list[PathPoint] = [_point(solver.sys, z0)]
-    states: list[np.ndarray] = [z0]
+    z0 = static_state(sysm, vehicle.title)
+    states, events, ended, _ = equilibrium_path(sysm, z0, step, rm.IDX_P3, rm.IDX_P3, max_trailer_roll_deg * DEG)
+    path: list[PathPoint] = []
     lifted: list[WheelLift] = []
+    for z, ev in zip(states, events, strict=True):
+        path.append(_point(sysm, z, None if ev is None else _lift_event(ev)))
+        if ev is not None:
+            lifted.append(WheelLift(float(z[rm.IDX_A]), ev + 1, float(z[rm.IDX_P3])))
     unstable: Instability | None = None
-    z_prev, z = z0, z0
-    p3 = 0.0
-    h = step
-    while p3 < max_trailer_roll_deg * DEG:
-        target = p3 + h
-        guess = z + (z - z_prev) * (h / max(z[rm.IDX_P3] - z_prev[rm.IDX_P3], 1e-12)) if len(states) > 1 else z
-        z_new = solver.solve(target, guess)
-        if z_new is None:
-            if h > step / 64:
-                h /= 2
-                continue
-            unstable = Instability(
-                ay_g=float(z[rm.IDX_A]),
-                axles=tuple(w.axle for w in lifted),
-                trailer_roll_rad=p3,
-                reason="no equilibrium beyond this trailer roll (the vehicle has lost its roll stiffness)",
-            )
-            break
-        m_old, m_new = solver.margins(z), solver.margins(z_new)
-        crossing = [i for i in range(3) if (i + 1) not in {w.axle for w in lifted} and m_old[i] > 0 >= m_new[i]]
-        if crossing:
-            # earliest root among the axles that cross in this step
-            roots = []
-            for i in crossing:
-
-                def g(
-                    x: float, i: int = i, z0: np.ndarray = z, z1: np.ndarray = z_new, x0: float = p3, x1: float = target
-                ) -> float:
-                    return float(solver.margins(solver.solve_between(x, x0, z0, x1, z1))[i])
-
-                roots.append((brentq(g, p3, target, xtol=EVENT_XTOL_RAD, rtol=1e-12), i))
-            x, i = min(roots)
-            z_ev = solver.solve_between(x, p3, z, target, z_new)
-            lift = WheelLift(ay_g=float(z_ev[rm.IDX_A]), axle=i + 1, trailer_roll_rad=float(x))
-            lifted.append(lift)
-            path.append(
-                _point(solver.sys, z_ev, event=f"inside wheels of axle {i + 1} ({AXLE_NAMES[i]}) leave the ground")
-            )
-            states.append(z_ev)
-            z_prev, z, p3 = z, z_ev, float(x)
-            h = step
-            if len(lifted) >= 2:
-                unstable = Instability(
-                    ay_g=lift.ay_g,
-                    axles=tuple(sorted(w.axle for w in lifted)),
-                    trailer_roll_rad=lift.trailer_roll_rad,
-                    reason="the inside wheels of a second axle group have left the ground",
-                )
-                break
-            continue
-        path.append(_point(solver.sys, z_new))
-        states.append(z_new)
-        z_prev, z, p3 = z, z_new, target
-        h = step
-    # largest acceleration along the path, refined between the neighbours of the best point
+    if len(lifted) >= 2:
+        unstable = Instability(
+            ay_g=lifted[1].ay_g,
+            axles=tuple(sorted(w.axle for w in lifted)),
+            trailer_roll_rad=lifted[1].trailer_roll_rad,
+            reason="the inside wheels of a second axle group have left the ground",
+        )
+    elif ended is not None:
+        unstable = Instability(
+            ay_g=path[-1].ay_g,
+            axles=tuple(w.axle for w in lifted),
+            trailer_roll_rad=path[-1].trailer_roll_rad,
+            reason=ended,
+        )
     ays = np.array([pt.ay_g for pt in path])
     k = int(np.argmax(ays))
-    max_ay, max_roll = float(ays[k]), path[k].trailer_roll_rad
-    if 0 < k < len(path) - 1 and path[k].event is None:
-        lo, hi = path[k - 1].trailer_roll_rad, path[k + 1].trailer_roll_rad
-        zk = states[k]
-
-        def neg_ay(x: float) -> float:
-            zs = solver.solve(x, zk)
-            return -float(zs[rm.IDX_A]) if zs is not None else 0.0
-
-        res = minimize_scalar(neg_ay, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7})
-        if -res.fun > max_ay:
-            max_ay, max_roll = float(-res.fun), float(res.x)
     return RollResult(
         method="exact",
         step_rad=step,
         first_wheel_lift=lifted[0] if lifted else None,
         unstable=unstable,
-        max_ay_g=max_ay,
-        max_ay_trailer_roll_rad=max_roll,
+        max_ay_g=float(ays[k]),
+        max_ay_trailer_roll_rad=path[k].trailer_roll_rad,
         path=tuple(path),
         lifts=tuple(lifted),
+        conventions=cv.name,
     )
 
 
@@ -284,39 +232,42 @@ def solve_incremental(
     vehicle: Vehicle,
     step_deg: float = 0.1,
     max_trailer_roll_deg: float = MAX_TRAILER_ROLL_DEG,
+    conventions: str | rm.Conventions | None = None,
 ) -> RollResult:
-    """The report's scheme (listing lines 1970-5850): fixed increments of trailer roll, the linearised system
-    solved for the increments of the other unknowns with the stiffnesses of the current state, no equilibrium
-    correction, a wheel lift flagged at the first step past it. Its answers drift with the step (Figure 2)."""
+    """The report's scheme in the listing's step order (lines 1970-5850): PHIS3 += DELPH (line 1970); the frame
+    and fifth wheel switches from the previous step's sprung rolls (2010-2080); the matrix from the new PHIS3
+    and the previous state, with the previous step's spring segments and tyre contacts (2200-2970); solved once
+    for the increments of the other unknowns, no equilibrium correction (3060-4070); a wheel lift flagged at the
+    first step past it (5590-5610). Its answers drift with the step (Figure 2)."""
     if not step_deg > 0:
         raise ValueError("step_deg must be positive")
-    sysm = rm.ScalarSystem(rm.model_arrays([vehicle]))
+    cv = rm.conventions(conventions)
+    sysm = rm.ScalarSystem(rm.model_arrays([vehicle], cv))
     step = step_deg * DEG
-    z = np.zeros(rm.N_Z)
+    z = static_state(sysm, vehicle.title)
     path = [_point(sysm, z)]
     lifted: list[WheelLift] = []
     unstable: Instability | None = None
     n_steps = int(math.ceil(max_trailer_roll_deg / step_deg))
     for _ in range(n_steps):
-        _, J = sysm.residual_jacobian(z)
-        A = J[:, rm.PATH_UNKNOWNS]
-        b = -J[:, rm.IDX_P3] * step
+        z_new = z.copy()
+        z_new[rm.IDX_P3] += step
+        _, J = sysm.residual_jacobian(z_new, regime=z)
         try:
-            dx = np.linalg.solve(A, b)
+            dx = np.linalg.solve(J[:, rm.PATH_UNKNOWNS], -J[:, rm.IDX_P3] * step)
         except np.linalg.LinAlgError:
             unstable = Instability(
                 float(z[rm.IDX_A]), tuple(w.axle for w in lifted), float(z[rm.IDX_P3]), "singular system"
             )
             break
-        z = z.copy()
-        z[rm.PATH_UNKNOWNS] += dx
-        z[rm.IDX_P3] += step
+        z_new[rm.PATH_UNKNOWNS] += dx
+        z = z_new
         margins = sysm.lift_margins(z)
         new = [i for i in range(3) if margins[i] <= 0 and (i + 1) not in {w.axle for w in lifted}]
         event = None
         for i in new:
             lifted.append(WheelLift(float(z[rm.IDX_A]), i + 1, float(z[rm.IDX_P3])))
-            event = f"inside wheels of axle {i + 1} ({AXLE_NAMES[i]}) leave the ground"
+            event = _lift_event(i)
         path.append(_point(sysm, z, event))
         if len(lifted) >= 2:
             unstable = Instability(
@@ -337,15 +288,21 @@ def solve_incremental(
         max_ay_trailer_roll_rad=path[k].trailer_roll_rad,
         path=tuple(path),
         lifts=tuple(lifted),
+        conventions=cv.name,
     )
 
 
-def solve(vehicle: Vehicle, method: str = "exact", step_deg: float | None = None) -> RollResult:
-    """`station solve`: method "exact" (default) or "incremental"."""
+def solve(
+    vehicle: Vehicle,
+    method: str = "exact",
+    step_deg: float | None = None,
+    conventions: str | rm.Conventions | None = None,
+) -> RollResult:
+    """`station solve`: method "exact" (default) or "incremental", under the named conventions (default report)."""
     if method == "exact":
-        return solve_exact(vehicle, step_deg if step_deg is not None else DEFAULT_STEP_DEG)
+        return solve_exact(vehicle, step_deg if step_deg is not None else DEFAULT_STEP_DEG, conventions=conventions)
     if method == "incremental":
-        return solve_incremental(vehicle, step_deg if step_deg is not None else 0.1)
+        return solve_incremental(vehicle, step_deg if step_deg is not None else 0.1, conventions=conventions)
     raise ValueError(f"unknown method {method!r}: use 'exact' or 'incremental'")
 
 
@@ -360,129 +317,253 @@ class BatchLift:
     axle: np.ndarray
     trailer_roll_rad: np.ndarray
     converged: np.ndarray
+    conventions: str = rm.DEFAULT_CONVENTIONS
+
+
+def _batch_margin(P: rm.ModelArrays, z: np.ndarray, axle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lift margin of axle[k] of vehicle k and its gradient (m,), (m,16)."""
+    rows = np.arange(z.shape[0])
+    h = z[rows, 2 + 5 * axle]
+    u = z[rows, 3 + 5 * axle]
+    d0 = P.d0t[rows, axle]
+    p = P.tyre_p[rows, axle, rm.INSIDE_INNER]
+    g = np.zeros_like(z)
+    g[rows, 2 + 5 * axle] = -1.0 / d0
+    g[rows, 3 + 5 * axle] = (p * np.cos(u) - d0 * np.sin(u)) / d0
+    return (d0 * np.cos(u) + p * np.sin(u) - h) / d0, g
+
+
+def _newton_rows(
+    P: rm.ModelArrays,
+    x: np.ndarray,
+    extra: object,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised Newton on [equations; one extra row] (16 x 16 per vehicle), damped. `extra(Psub, idx, x)` gives
+    the extra residual (m,) and gradient (m,16). Returns (x, converged, Jacobian (N,15,16) at x)."""
+    x = x.copy()
+    n = P.n
+    scale = P.W.sum(axis=1) * P.load_scale
+    all_idx = np.arange(n)
+
+    def ev(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        G, J = rm.equations(Ps, xx)
+        assert J is not None
+        r, g = extra(Ps, idx, xx)  # type: ignore[operator]
+        sc = scale[idx]
+        F = np.concatenate([G, (r * sc)[:, None]], axis=1)
+        A = np.concatenate([J, (g * sc[:, None])[:, None, :]], axis=1)
+        return F, A, np.max(np.abs(F), axis=1) / sc
+
+    F, A, err = ev(P, all_idx, x)
+    done = err < TOL
+    # damping without extra evaluations: a step that does not lower a vehicle's residual is not taken and that
+    # vehicle's next step is halved (from the same Jacobian); at 1/8 the full step is taken (a kink of the laws)
+    lam = np.ones(n)
+    dx = np.zeros_like(x)
+    fresh = np.ones(n, dtype=bool)  # dx must be (re)computed from the current Jacobian
+    for _ in range(max_iter):
+        if done.all():
+            break
+        act = np.flatnonzero(~done)
+        new = act[fresh[act]]
+        if new.size:
+            dx[new] = rm.solve_each(A[new], -F[new])
+        trial = x[act] + lam[act, None] * dx[act]
+        nF, nA, ne = ev(rm.subset(P, act), act, trial)
+        better = (ne < err[act]) | (lam[act] <= 1.0 / 8)
+        k = act[better]
+        x[k], F[k], A[k], err[k] = trial[better], nF[better], nA[better], ne[better]
+        lam[k] = np.minimum(2.0 * lam[k], 1.0)
+        fresh[k] = True
+        r = act[~better]
+        lam[r] *= 0.5
+        fresh[r] = False
+        done = err < TOL
+    return x, done & np.isfinite(err), A[:, :15, :]
+
+
+def _batch_tangents(J: np.ndarray, prev: np.ndarray, w: np.ndarray) -> np.ndarray:
+    A = np.concatenate([J / w, prev[:, None, :]], axis=1)
+    b = np.zeros((J.shape[0], 16))
+    b[:, -1] = 1.0
+    t = rm.solve_each(A, b)
+    return t / np.linalg.norm(t, axis=1)[:, None]
 
 
 def first_lift_many(
     vehicles: Sequence[Vehicle] | rm.ModelArrays,
-    step_deg: float = 0.5,
+    step_deg: float = DEFAULT_STEP_DEG,
     max_trailer_roll_deg: float = MAX_TRAILER_ROLL_DEG,
-    xtol_rad: float = EVENT_XTOL_RAD,
+    conventions: str | rm.Conventions | None = None,
 ) -> BatchLift:
-    """First wheel lift of many vehicles, vectorised: all march along the trailer roll together, then each
-    vehicle's lift is located by a vectorised Illinois (regula falsi) iteration inside its bracket."""
-    P = vehicles if isinstance(vehicles, rm.ModelArrays) else rm.model_arrays(list(vehicles))
+    """First wheel lift of many vehicles, vectorised: the same arclength continuation and lift location as
+    solve_exact, for all vehicles at once; the few it cannot finish (a corner of the laws, a lift placed off its
+    step, a path that ends) are finished by the single-vehicle continuation. Vehicles given as ModelArrays keep the
+    conventions they were built with. A vehicle whose path ends before any wheel lifts has no threshold (NaN,
+    axle 0, not converged)."""
+    if isinstance(vehicles, rm.ModelArrays):
+        P = vehicles
+    else:
+        P = rm.model_arrays(list(vehicles), conventions)
     n = P.n
+    w = arc_weights()
     step = step_deg * DEG
-    z = np.zeros((n, rm.N_Z))
-    z, ok = rm.newton(P, z, rm.PATH_UNKNOWNS)
+    p3_max = max_trailer_roll_deg * DEG
+    z, ok = rm.newton(P, np.zeros((n, rm.N_Z)), rm.PATH_UNKNOWNS)
     if not ok.all():
         raise SolverError("static equilibrium not found for some vehicles")
-    m = rm.lift_margins(P, z).min(axis=1)
+    _, J = rm.equations(P, z)
+    assert J is not None
+    e = np.zeros((n, 16))
+    e[:, rm.IDX_P3] = 1.0
+    t = _batch_tangents(J, e, w)
+    ds0 = np.array([initial_step(t[k], step, rm.IDX_P3, w) for k in range(n)])
+    ds = ds0.copy()
+    m = rm.lift_margins(P, z)
     active = np.ones(n, dtype=bool)
-    lo_z, hi_z = z.copy(), z.copy()
-    lo_m, hi_m = m.copy(), m.copy()
-    bracketed = np.zeros(n, dtype=bool)
-    failed = np.zeros(n, dtype=bool)
-    z_prev = z.copy()
-    h = np.full(n, step)
-    p3_max = max_trailer_roll_deg * DEG
-    ay_max = z[:, rm.IDX_A].copy()  # largest acceleration along each path so far
-    lost = np.zeros(n, dtype=bool)  # no equilibrium beyond the current roll before any lift: instability
-    for _ in range(8 * int(math.ceil(max_trailer_roll_deg / step_deg))):
-        if not active.any():
-            break
+    bracket = np.zeros(n, dtype=bool)
+    lo_z, lo_t, hi_z, br_ds = z.copy(), t.copy(), z.copy(), ds.copy()
+    end_at = np.zeros(n, dtype=bool)  # bracket is the end of the path, right at a lift
+
+    def plane(c: np.ndarray, target: np.ndarray) -> object:
+        def f(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return np.einsum("ij,ij->i", c[idx], xx) - target[idx], c[idx]
+
+        return f
+
+    for _ in range(int(8 * max_trailer_roll_deg / step_deg) + 400):
         idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
         Pa = rm.subset(P, idx)
-        ratio = h[idx] / np.maximum(z[idx, rm.IDX_P3] - z_prev[idx, rm.IDX_P3], 1e-12)
-        guess = z[idx] + (z[idx] - z_prev[idx]) * np.where(z[idx, rm.IDX_P3] > 0, ratio, 0.0)[:, None]
-        guess[:, rm.IDX_P3] = z[idx, rm.IDX_P3] + h[idx]
-        # a few iterations per step (quadratic convergence needs < 8): a vehicle cycling on a kink of the
-        # piecewise laws is retried at a smaller step rather than iterated on; at the smallest step it gets
-        # the full iteration count before its path is declared ended
-        zn, okn = rm.newton(Pa, guess, rm.PATH_UNKNOWNS, max_iter=MARCH_NEWTON_ITER)
-        last = np.flatnonzero(~okn & (h[idx] <= step / 64))
-        if last.size:
-            zl, okl = rm.newton(rm.subset(Pa, last), guess[last], rm.PATH_UNKNOWNS)
-            zn[last], okn[last] = zl, okl
-        mn = rm.lift_margins(Pa, zn).min(axis=1)
-        # a failed step is retried at half the step (a kink of the piecewise laws), down to step/64
-        retry = ~okn & (h[idx] > step / 64)
-        h[idx[retry]] /= 2
-        gave_up = ~okn & ~retry
-        lost[idx[gave_up]] = True
-        active[idx[gave_up]] = False
-        cross = okn & (mn <= 0)
-        ci = idx[cross]
-        lo_z[ci], lo_m[ci] = z[ci], m[ci]
-        hi_z[ci], hi_m[ci] = zn[cross], mn[cross]
-        bracketed[ci] = True
+        pred = z[idx] + ds[idx, None] * t[idx] / w
+        c = t[idx] * w
+        target = np.einsum("ij,ij->i", c, z[idx]) + ds[idx]
+        zn, okn, Jn = _newton_rows(Pa, pred, plane(c, target), CORRECTOR_ITER)
+        dev = np.linalg.norm((zn - pred) * w, axis=1)
+        at_min = ds[idx] <= ds0[idx] * MIN_STEP_FRACTION
+        okn &= (dev <= MAX_DEVIATION * ds[idx]) | at_min
+        # the new tangents, and the scalar follower's check that the step did not jump a corner (facing back)
+        t_new = np.zeros_like(zn)
+        if okn.any():
+            t_new[okn] = _batch_tangents(Jn[okn], t[idx[okn]], w)
+        okn &= (np.einsum("ij,ij->i", (zn - z[idx]) * w, t_new) > 0.0) | at_min
+        bad = idx[~okn]
+        ds[bad] *= 0.5
+        ended = bad[ds[bad] < ds0[bad] * MIN_STEP_FRACTION]
+        active[ended] = False
+        # (a path that ends here, e.g. at a corner of the laws, is finished by the single-vehicle continuation)
+        gi = idx[okn]
+        zg = zn[okn]
+        Pg = rm.subset(Pa, okn)
+        mn = rm.lift_margins(Pg, zg)
+        # as the scalar follower: a margin that may touch zero inside the step is looked at with shorter steps
+        dip = np.zeros(gi.size, dtype=bool)
+        long = ds[gi] > ds0[gi] * MIN_STEP_FRACTION
+        for i in range(3):
+            ax = np.full(gi.size, i)
+            _, g0 = _batch_margin(Pg, z[gi], ax)
+            _, g1 = _batch_margin(Pg, zg, ax)
+            d0 = np.einsum("ij,ij->i", g0, t[gi] / w) * ds[gi]
+            d1 = np.einsum("ij,ij->i", g1, t_new[okn] / w) * ds[gi]
+            dip |= long & dips_many(m[gi, i], mn[:, i], d0, d1)
+        ds[gi[dip]] *= 0.5
+        gi, zg, mn = gi[~dip], zg[~dip], mn[~dip]
+        okn_idx = np.flatnonzero(okn)[~dip]
+        cross = ((m[gi] > LIFT_TOL) & (mn <= LIFT_TOL)).any(axis=1)
+        closer = cross & (ds[gi] > ds0[gi] * LOCATE_FRACTION)  # close in on the first lift with shorter steps
+        ds[gi[closer]] *= 0.5
+        keep = ~closer
+        gi, zg, mn, cross, tn = gi[keep], zg[keep], mn[keep], cross[keep], t_new[okn_idx][keep]
+        ci = gi[cross]
+        lo_z[ci], lo_t[ci], hi_z[ci], br_ds[ci] = z[ci], t[ci], zg[cross], ds[ci]
+        bracket[ci] = True
         active[ci] = False
-        go = okn & ~cross
-        gi = idx[go]
-        z_prev[gi] = z[gi]
-        z[gi], m[gi] = zn[go], mn[go]
-        ay_max[gi] = np.maximum(ay_max[gi], zn[go, rm.IDX_A])
-        h[gi] = step
-        active[gi[z[gi, rm.IDX_P3] >= p3_max]] = False
-    # Illinois iteration on the trailer roll within each bracket
-    bi = np.flatnonzero(bracketed)
+        go = ~cross
+        ki = gi[go]
+        t[ki] = tn[go]
+        z[ki], m[ki] = zg[go], mn[go]
+        ds[ki] = np.minimum(2.0 * ds[ki], ds0[ki])
+        active[ki[(z[ki, rm.IDX_P3] > p3_max) | ((z[ki, rm.IDX_P3] < -step) & (z[ki, rm.IDX_A] < 0))]] = False
     ay = np.full(n, np.nan)
     roll = np.full(n, np.nan)
     axle = np.zeros(n, dtype=int)
+    converged = np.zeros(n, dtype=bool)
+    bi = np.flatnonzero(bracket)
+    valid = np.zeros(0, dtype=bool)
+    vb = np.zeros(0, dtype=int)
     if bi.size:
-        Pb = rm.subset(P, bi)
-        a_z, b_z = lo_z[bi], hi_z[bi]
-        fa, fb = lo_m[bi], hi_m[bi]
-        side = np.zeros(bi.size, dtype=int)
-        best = b_z.copy()
-        live = np.ones(bi.size, dtype=bool)
-        for _ in range(60):
-            li = np.flatnonzero(live)
-            if li.size == 0:
-                break
-            fa_l, fb_l = fa[li], fb[li]
-            t = np.clip(fa_l / (fa_l - fb_l), 0.02, 0.98)
-            guess = a_z[li] + t[:, None] * (b_z[li] - a_z[li])
-            zc, okc = rm.newton(rm.subset(Pb, li), guess, rm.PATH_UNKNOWNS)
-            fc = rm.lift_margins(rm.subset(Pb, li), zc).min(axis=1)
-            best[li] = zc
-            failed[bi[li[~okc]]] = True
-            left = fc * fa_l > 0  # the root lies between c and b
-            # Illinois: halve the retained end's value when the same side is kept twice
-            fb[li] = np.where(left & (side[li] == 1), fb_l / 2, fb_l)
-            fa[li] = np.where(~left & (side[li] == -1), fa_l / 2, fa_l)
-            a_z[li[left]], fa[li[left]] = zc[left], fc[left]
-            b_z[li[~left]], fb[li[~left]] = zc[~left], fc[~left]
-            side[li] = np.where(left, 1, -1)
-            width = np.abs(b_z[li, rm.IDX_P3] - a_z[li, rm.IDX_P3])
-            live[li] = ~((np.abs(fc) < 1e-9) | (width < xtol_rad) | ~okc)
-        ay[bi] = best[:, rm.IDX_A]
-        roll[bi] = best[:, rm.IDX_P3]
-        axle[bi] = np.argmin(rm.lift_margins(Pb, best), axis=1) + 1
-    converged = bracketed & ~failed
-    ay[~converged] = math.nan
-    # as solve_exact: a path that ends before any wheel lifts has its threshold at its largest acceleration
-    snap = lost & (z[:, rm.IDX_P3] > 0.5 * DEG)
-    ay[snap], roll[snap], axle[snap], converged[snap] = ay_max[snap], z[snap, rm.IDX_P3], 0, True
-    if isinstance(vehicles, rm.ModelArrays):
-        return BatchLift(ay_g=ay, axle=np.where(converged, axle, 0), trailer_roll_rad=roll, converged=converged)
-    # an unconverged lift, or one above the fully coupled rigid vehicle's (compliance only lowers it), is not a
-    # solution: these few vehicles are solved again one at a time along the path, finer if needed. A path whose
-    # lateral acceleration peaks before any wheel lifts (a snap-through, e.g. the fifth wheel separating) has its
-    # threshold at that peak: no higher acceleration is statically possible.
-    bound = np.array([coupled_rigid_threshold(v) for v in vehicles])
-    for i in np.flatnonzero(~converged | ~(ay <= 1.02 * bound)):
-        ay[i], roll[i], axle[i], converged[i] = math.nan, math.nan, 0, False
-        for path_step_deg in (DEFAULT_STEP_DEG, DEFAULT_STEP_DEG / 5):
-            try:
-                res = solve_exact(vehicles[int(i)], path_step_deg)
-            except SolverError:
-                continue
-            lift = res.first_wheel_lift
-            a = lift.ay_g if lift is not None else res.max_ay_g
-            if a <= 1.02 * bound[i]:
-                ay[i], converged[i] = a, True
-                roll[i] = lift.trailer_roll_rad if lift is not None else res.max_ay_trailer_roll_rad
-                axle[i] = lift.axle if lift is not None else 0
-            break
-    return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=converged)
+        m0 = rm.lift_margins(rm.subset(P, bi), lo_z[bi])
+        m1 = rm.lift_margins(rm.subset(P, bi), hi_z[bi])
+        crossing = (m0 > LIFT_TOL) & (m1 <= LIFT_TOL)
+        at_end = end_at[bi]
+        if at_end.any():  # the end of the path: the unlifted axle closest to lifting
+            closest = np.argmin(m0[at_end], axis=1)
+            crossing[at_end] = False
+            crossing[np.flatnonzero(at_end), closest] = True
+            m1[at_end] = -1.0
+        veh, ax = np.nonzero(crossing)
+        vb = bi[veh]
+        f = m0[veh, ax] / (m0[veh, ax] - m1[veh, ax])
+        guess = lo_z[vb] + f[:, None] * (hi_z[vb] - lo_z[vb])
+        Pv = rm.subset(P, vb) if len(set(vb.tolist())) == vb.size else _rows(P, vb)
+
+        def margin(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return _batch_margin(Ps, xx, ax[idx])
+
+        ze, oke, _ = _newton_rows(Pv, guess, margin, 30)
+        sigma = np.einsum("ij,ij->i", lo_t[vb] * w, ze - lo_z[vb])
+        reach = 1.5 * np.maximum(br_ds[vb], np.linalg.norm((hi_z[vb] - lo_z[vb]) * w, axis=1))
+        near = np.linalg.norm((ze - lo_z[vb]) * w, axis=1) <= reach  # on this piece of the path, not elsewhere
+        valid = oke & near & (sigma >= -1e-9 * br_ds[vb]) & (sigma <= br_ds[vb] * (1 + 1e-9))
+        valid |= oke & end_at[vb]
+        best = np.full(n, np.inf)
+        for k in np.flatnonzero(valid):
+            v = vb[k]
+            if sigma[k] < best[v]:
+                best[v] = sigma[k]
+                ay[v], roll[v], axle[v] = ze[k, rm.IDX_A], ze[k, rm.IDX_P3], ax[k] + 1
+                converged[v] = True
+    # the single-vehicle continuation (which also turns the corners of the laws) for: a crossing the augmented
+    # Newton did not place inside its step (a vehicle with two crossings must take the earliest: an invalid one may
+    # be the earlier), and a path that ended before any lift
+    redo = set(np.flatnonzero(~bracket).tolist()) | {int(v) for v in bi if not converged[v]}
+    if bi.size:
+        redo |= {int(vb[k]) for k in np.flatnonzero(~valid)}
+    for v in sorted(redo):
+        lift = _scalar_first_lift(rm.subset(P, np.array([v])), step, p3_max)
+        if lift is not None:
+            ay[v], roll[v], axle[v], converged[v] = lift.ay_g, lift.trailer_roll_rad, lift.axle, True
+        else:
+            ay[v], roll[v], axle[v], converged[v] = math.nan, math.nan, 0, False
+    return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=converged, conventions=P.conventions)
+
+
+def _scalar_first_lift(P1: rm.ModelArrays, step: float, p3_max: float) -> WheelLift | None:
+    """First wheel lift of the one vehicle in P1 by the single-vehicle continuation."""
+    sysm = rm.ScalarSystem(P1)
+    z0, ok = sysm.newton(np.zeros(rm.N_Z), rm.PATH_UNKNOWNS)
+    if not ok:
+        return None
+    states, events, _, _ = equilibrium_path(sysm, z0, step, rm.IDX_P3, rm.IDX_P3, p3_max, max_lifts=1)
+    for z, ev in zip(states, events, strict=True):
+        if ev is not None:
+            return WheelLift(float(z[rm.IDX_A]), ev + 1, float(z[rm.IDX_P3]))
+    return None
+
+
+def _rows(P: rm.ModelArrays, rows: np.ndarray) -> rm.ModelArrays:
+    """P's vehicles at `rows` (repeats allowed)."""
+    from dataclasses import fields
+
+    kw: dict[str, object] = {}
+    for f in fields(P):
+        val = getattr(P, f.name)
+        if isinstance(val, tuple):
+            kw[f.name] = tuple(x[rows] for x in val)
+        elif isinstance(val, np.ndarray):
+            kw[f.name] = val[rows]
+        else:
+            kw[f.name] = val
+    return rm.ModelArrays(**kw)  # type: ignore[arg-type]

@@ -24,14 +24,14 @@ from __future__ import annotations
 import logging
 import math
 import re
-import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .inputs import UserInputError, number, read_toml
 from .units import G0
-from .vehicle import SpringTable, VehicleError
+from .vehicle import SPRING_MAX_DEFLECTION_M, SPRING_MAX_FORCE_N, SpringTable, VehicleError
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +58,8 @@ _SPACING: dict[tuple[str, str, str], float] = {
 }
 
 
-class SuspensionError(ValueError):
+class SuspensionError(UserInputError):
     """A suspension id, entry or curve is unusable; the message says what to do."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 def default_spring_spacing_m(position: str, kind: str, trailer_width: str = "wide") -> float:
@@ -162,9 +158,11 @@ def _norm(s: str) -> str:
     return re.sub(r"[\s_\-]+", "", str(s).lower())
 
 
-def _float(x: Any, where: str, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-        raise SuspensionError(f"{where}: expected a number, got {x!r}")
+def _float(
+    x: Any, where: str, *, positive: bool = False, non_negative: bool = False, limit: float | None = None
+) -> float:
+    """A finite number (|x| <= limit if given); huge integers, NaN and infinity refused."""
+    x = number(x, where, SuspensionError, lo=None if limit is None else -limit, hi=limit)
     if positive and not x > 0:
         raise SuspensionError(f"{where}: must be positive, got {x!r}")
     if non_negative and x < 0:
@@ -178,8 +176,10 @@ def validated_table(
     """A SpringTable from lists (m, N), with the checks of the catalogue format: strictly increasing
     deflection, non-decreasing force, and (if given) a load-carrying segment of positive slope at the
     static load of one spring."""
-    d = [_float(x, f"{where}.deflection_m[{i}]") for i, x in enumerate(deflection_m)]
-    f = [_float(x, f"{where}.force_n[{i}]") for i, x in enumerate(force_n)]
+    if len(deflection_m) > 1000:
+        raise SuspensionError(f"{where}: {len(deflection_m)} points: a spring curve has a few dozen at most")
+    d = [_float(x, f"{where}.deflection_m[{i}]", limit=SPRING_MAX_DEFLECTION_M) for i, x in enumerate(deflection_m)]
+    f = [_float(x, f"{where}.force_n[{i}]", limit=SPRING_MAX_FORCE_N) for i, x in enumerate(force_n)]
     try:
         table = SpringTable(tuple(d), tuple(f))
         if static_load_n is not None:
@@ -260,12 +260,7 @@ def _entry_from(raw: Mapping[str, Any], where: str, file: str) -> SuspensionEntr
 def load_suspension_file(path: str | Path) -> list[SuspensionEntry]:
     """Read and validate one catalogue file."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SuspensionError(f"cannot read suspension catalogue {p}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SuspensionError(f"suspension catalogue {p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "suspension catalogue", SuspensionError)
     if data.get("units") != "SI":
         raise SuspensionError(f'suspension catalogue {p}: set units = "SI" (m, N, kg, N.m/rad) at the top')
     raw = data.get("suspension", [])

@@ -59,9 +59,11 @@ def _ramp(profile: TiltProfile) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return t, th * DEG, d
 
 
-def group_loads(vehicle: Vehicle, theta_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def group_loads(
+    vehicle: Vehicle, theta_rad: np.ndarray, conventions: str | rm.Conventions | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Deck-normal high and low loads (N) of each group at many angles: (N,3) each, one batch solve."""
-    high, low, ok = tilt_loads_arrays(rm.model_arrays([vehicle]), theta_rad)
+    high, low, ok = tilt_loads_arrays(rm.model_arrays([vehicle], conventions), theta_rad)
     if not ok.all():
         raise ValueError("the vehicle tips over within the tilt profile")
     return high, low
@@ -84,8 +86,10 @@ def simulate_recording(
     errors: SensorErrors | None = None,
     seed: int = 0,
     vehicle_id: str = "SIM-001",
+    conventions: str | rm.Conventions | None = None,
 ) -> Recording:
-    """A complete recording of an inspection of `vehicle` on an ideal deck with the given sensor errors."""
+    """A complete recording of an inspection of `vehicle` on an ideal deck with the given sensor errors; the roll
+    model's conventions (default: the report's) are recorded in the station block."""
     prof = profile or TiltProfile()
     err = errors or SensorErrors()
     rng = np.random.default_rng(seed)
@@ -98,7 +102,7 @@ def simulate_recording(
             th_meas[k] = th_meas[k - 1] + alpha * (th_true[k] - th_meas[k - 1])
     th_meas = th_meas + err.tilt_offset_deg * DEG
     uniq, inv = np.unique(th_true, return_inverse=True)
-    high_u, low_u = group_loads(vehicle, uniq)
+    high_u, low_u = group_loads(vehicle, uniq, conventions)
     high, low = high_u[inv], low_u[inv]
     sigma = err.load_noise_fs * err.full_scale_n
     groups: list[GroupRecord] = []
@@ -137,6 +141,7 @@ def simulate_recording(
             "name": "synthetic",
             "pad_tare_n": {"high": err.pad_tare_n, "low": err.pad_tare_n},
             "indicator_zeroed_on_empty_deck": True,
+            "model": {"conventions": rm.conventions(conventions).name},
         },
         inspection={"id": seed, "vehicle_id": vehicle_id, "vehicle_class": vehicle_class, "operator": "synthetic"},
         groups=tuple(groups),

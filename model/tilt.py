@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 
 from . import rollmodel as rm
+from .continuation import equilibrium_path, level_fn, newton_augmented
 from .units import DEG
 from .vehicle import Vehicle
 
@@ -84,9 +84,9 @@ def _loads(sysm: rm.ScalarSystem, z: Array, theta: float) -> TiltLoads:
     )
 
 
-def tilt_loads(vehicle: Vehicle, theta_rad: float) -> TiltLoads:
+def tilt_loads(vehicle: Vehicle, theta_rad: float, conventions: str | rm.Conventions | None = None) -> TiltLoads:
     """Deck-normal high- and low-side loads of every axle group at deck angle theta_rad (>= 0)."""
-    P = rm.model_arrays([vehicle])
+    P = rm.model_arrays([vehicle], conventions)
     sysm, z = _solve_scalar(P, float(theta_rad))
     return _loads(sysm, z, float(theta_rad))
 
@@ -122,160 +122,116 @@ def _path_fallback(P: rm.ModelArrays, thetas: Array, z: Array, ok: rm.Index) -> 
 
 
 def _repeat(P: rm.ModelArrays, n: int) -> rm.ModelArrays:
-    kw: dict[str, Any] = {}
-    for name in P.__dataclass_fields__:
-        val = getattr(P, name)
-        if isinstance(val, tuple):
-            kw[name] = tuple(np.repeat(x, n, axis=0) for x in val)
-        else:
-            kw[name] = np.repeat(val, n, axis=0)
-    return rm.ModelArrays(**kw)
+    return rm.repeat(P, n)
 
 
-def tilt_loads_many(vehicle: Vehicle, thetas: Sequence[float] | Array) -> tuple[Array, Array]:
+def tilt_loads_many(
+    vehicle: Vehicle, thetas: Sequence[float] | Array, conventions: str | rm.Conventions | None = None
+) -> tuple[Array, Array]:
     """High (N,3) and low (N,3) deck-normal loads (N) of one vehicle at many deck angles (rad), vectorised."""
     th = np.asarray(thetas, dtype=float)
-    high, low, ok = tilt_loads_arrays(rm.model_arrays([vehicle]), th)
+    high, low, ok = tilt_loads_arrays(rm.model_arrays([vehicle], conventions), th)
     if not ok.all():
         bad = float(np.degrees(th[~ok].min()))
         raise TiltError(f"no static equilibrium at deck angles from {bad:.2f} deg: the vehicle tips")
     return high, low
 
 
-def tilt_lift_angle(vehicle: Vehicle, max_deg: float = 45.0) -> tuple[float, int]:
+def tilt_lift_angle(
+    vehicle: Vehicle, max_deg: float = 45.0, conventions: str | rm.Conventions | None = None
+) -> tuple[float, int]:
     """Deck angle (rad) at which the high-side wheels of the first group leave the deck, and that axle (1-3).
 
-    Raises TiltError if the equilibrium is lost first (a snap-through, e.g. when springs go slack)."""
-    P = rm.model_arrays([vehicle])
-
-    def margin(theta: float) -> float:
-        sysm, z = _solve_scalar(P, theta)
-        return min(sysm.lift_margins(z))
-
-    step = math.radians(0.5)
-    lo, hi = 0.0, step
-    while True:
-        try:
-            m_hi = margin(hi)
-        except TiltError:
-            # bisect for the last angle with an equilibrium
-            a, b = lo, hi
-            while b - a > 1e-6:
-                c = 0.5 * (a + b)
-                try:
-                    margin(c)
-                    a = c
-                except TiltError:
-                    b = c
-            raise TiltError(
-                f"{vehicle.title}: the equilibrium on the deck is lost at {math.degrees(a):.2f} deg before any "
-                "wheel lifts (snap-through)"
-            ) from None
-        if m_hi <= 0:
-            break
-        lo, hi = hi, hi + step
-        if hi > math.radians(max_deg):
-            raise TiltError(f"{vehicle.title}: no wheel lift below a deck angle of {max_deg} deg")
-    theta = brentq(margin, lo, hi, xtol=1e-10, rtol=1e-12)
-    sysm, z = _solve_scalar(P, theta)
-    m = sysm.lift_margins(z)
-    return float(theta), int(np.argmin(m)) + 1
+    The deck tilts up, so where the path's deck angle peaks before the lift (a snap-through) the lift happens at
+    that peak. Raises TiltError if the path of equilibria ends before any wheel lifts."""
+    P = rm.model_arrays([vehicle], conventions)
+    system = TiltSystem(P)
+    states, events, ended, _ = equilibrium_path(
+        system, _level_state(P, vehicle.title), TILT_STEP, rm.IDX_P3, 0, max_deg * DEG, max_lifts=1
+    )
+    for k, ev in enumerate(events):
+        if ev is not None:
+            theta = max(float(x[0]) for x in states[: k + 1])
+            return theta, ev + 1
+    if ended is not None:
+        top = max(float(x[0]) for x in states)
+        raise TiltError(
+            f"{vehicle.title}: the equilibrium on the deck is lost at {math.degrees(top):.2f} deg before any "
+            f"wheel lifts ({ended})"
+        )
+    raise TiltError(f"{vehicle.title}: no wheel lift below a deck angle of {max_deg} deg")
 
 
-# --- the tilting path: follows the vehicle through snap-throughs (e.g. fifth wheel separation and lash) ---
+# --- the tilting path: followed by arclength through snap-throughs (e.g. fifth wheel separation and lash) ---
+
+TILT_STEP = 0.25 * DEG
 
 
-class _TiltPath:
-    """Equilibrium on the deck parametrised by the trailer roll p3, with the deck angle theta unknown.
-
-    Tilting up, the vehicle follows this path; where theta(p3) has a local maximum (a snap-through) it jumps
-    forward to the next point of the path at the same angle, so the physical state at a deck angle is the
-    first point of the path that reaches it."""
+class TiltSystem:
+    """The deck's equilibrium with the deck angle theta as x[0] in place of a (a = tan theta, weights x cos theta):
+    the interface model.continuation follows."""
 
     def __init__(self, P: rm.ModelArrays):
         self.C = rm.columns(P, scalar=True)
+        self.C0 = replace(self.C, load_scale=0.0)
+        self.base = rm.ScalarSystem(P)
         self.scale = float(P.W[0].sum())
-        self.unknowns = np.arange(1, 15)  # coordinates but p3
 
-    def _eval(self, z: Array, theta: float) -> tuple[Array, Array]:
-        c, t = math.cos(theta), math.tan(theta)
-        zz = z.copy()
-        zz[rm.IDX_A] = t
+    def residual_jacobian(self, x: Array) -> tuple[Array, Array]:
+        theta = float(x[0])
+        c = math.cos(theta)
+        zz = x.tolist()
+        zz[rm.IDX_A] = math.tan(theta)
         jac: dict[tuple[int, int], Any] = {}
-        G = np.array(rm.generic_equations(rm._FloatOps, replace(self.C, load_scale=c), zz.tolist(), jac))
-        G_el = np.array(rm.generic_equations(rm._FloatOps, replace(self.C, load_scale=0.0), zz.tolist(), None))
+        G = np.array(rm.generic_equations(rm._FloatOps, replace(self.C, load_scale=c), zz, jac))
+        G_el = np.array(rm.generic_equations(rm._FloatOps, self.C0, zz, None))
         J = np.zeros((rm.N_EQ, rm.N_Z))
         for (e, v), val in jac.items():
             J[e, v] = val
-        loads = (G - G_el) / c
-        dtheta = J[:, rm.IDX_A] / (c * c) - loads * math.sin(theta)
-        A = np.column_stack([dtheta, J[:, self.unknowns]])
-        return G, A
+        loads = (G - G_el) / c  # the residual is linear in the weight factor
+        J[:, rm.IDX_A] = J[:, rm.IDX_A] / (c * c) - loads * math.sin(theta)
+        return G, J
 
-    def solve(self, p3: float, z: Array, theta: float) -> tuple[Array, float, bool]:
-        z = z.copy()
-        z[rm.IDX_P3] = p3
-        for _ in range(40):
-            G, A = self._eval(z, theta)
-            err = float(np.max(np.abs(G))) / self.scale
-            if err < 1e-11:
-                return z, theta, True
-            try:
-                dx = np.linalg.solve(A, -G)
-            except np.linalg.LinAlgError:
-                return z, theta, False
-            theta += float(dx[0])
-            z[self.unknowns] += dx[1:]
-            if not (0.0 <= theta < 1.2):
-                return z, theta, False
-        return z, theta, False
+    def lift_margins(self, x: Array) -> list[float]:
+        return self.base.lift_margins(x)
 
-    def walk(
-        self, theta_max: float, step: float = 0.25 * DEG, p3_max: float = 30 * DEG
-    ) -> list[tuple[float, float, Array]]:
-        """Points (p3, theta, z) from the level deck until theta first reaches theta_max."""
-        z = np.zeros(rm.N_Z)
-        pts = [(0.0, 0.0, z)]
-        theta, p3, h = 0.0, 0.0, step
-        while pts[-1][1] < theta_max and p3 < p3_max:
-            guess = pts[-1][2]
-            th_guess = (
-                pts[-1][1]
-                if len(pts) < 2
-                else pts[-1][1] + (pts[-1][1] - pts[-2][1]) * h / max(pts[-1][0] - pts[-2][0], 1e-12)
-            )
-            zn, thn, ok = self.solve(p3 + h, guess, max(th_guess, 0.0))
-            if not ok:
-                if h > step / 64:
-                    h /= 2
-                    continue
-                raise TiltError(f"the tilt path ends at a trailer roll of {math.degrees(p3):.2f} deg")
-            p3 += h
-            h = step
-            theta = thn
-            pts.append((p3, theta, zn))
-        return pts
+    def margin_gradient(self, x: Array, i: int) -> Array:
+        return self.base.margin_gradient(x, i)
+
+
+def _level_state(P: rm.ModelArrays, title: str = "vehicle") -> Array:
+    z, ok = rm.ScalarSystem(P).newton(np.zeros(rm.N_Z), rm.TILT_UNKNOWNS)
+    if not ok:
+        raise TiltError(f"{title}: no static equilibrium on the level deck: check the spring tables")
+    return z
 
 
 def tilt_states(P: rm.ModelArrays, thetas: Array) -> Array:
-    """Equilibrium states (N,16) of one vehicle at deck angles `thetas` reached by tilting up from level."""
+    """Equilibrium states (N,16) of one vehicle at deck angles `thetas` reached by tilting up from level: the path
+    is followed by arclength, and past a local maximum of the deck angle the deck finds the vehicle at the next
+    point of the path with that angle (the state a deck tilting up reaches)."""
     th = np.asarray(thetas, dtype=float)
-    path = _TiltPath(P)
-    pts = path.walk(float(th.max()) if th.size else 0.0)
-    ths = np.array([p[1] for p in pts])
-    reached = np.maximum.accumulate(ths)  # the deck only tilts up: jump forward past local maxima
     out = np.empty((th.size, rm.N_Z))
+    if th.size == 0:
+        return out
+    system = TiltSystem(P)
+    states, _, _, _ = equilibrium_path(system, _level_state(P), TILT_STEP, rm.IDX_P3, 0, float(th.max()), max_lifts=4)
+    ths = np.array([float(x[0]) for x in states])
+    reached = np.maximum.accumulate(ths)
     for k, target in enumerate(th):
+        if target > reached[-1] + 1e-12:
+            raise TiltError(
+                f"no static equilibrium at a deck angle of {math.degrees(target):.2f} deg: the path of "
+                f"equilibria reaches {math.degrees(reached[-1]):.2f} deg at most (the vehicle tips)"
+            )
         j = int(np.searchsorted(reached, target))
-        j = min(max(j, 1), len(pts) - 1)
-        lo, hi = pts[j - 1], pts[j]
-        w = 0.0 if hi[1] == lo[1] else min(max((target - lo[1]) / (hi[1] - lo[1]), 0.0), 1.0)
-        guess = lo[2] + w * (hi[2] - lo[2])
-        Pt = P.scaled_loads(math.cos(target))
-        sysm = rm.ScalarSystem(Pt)
-        guess[rm.IDX_A] = math.tan(target)
-        z, ok = sysm.newton(guess, rm.TILT_UNKNOWNS)
+        j = min(max(j, 1), len(states) - 1)
+        lo, hi = states[j - 1], states[j]
+        wgt = 0.0 if ths[j] == ths[j - 1] else min(max((target - ths[j - 1]) / (ths[j] - ths[j - 1]), 0.0), 1.0)
+        x, ok = newton_augmented(system, lo + wgt * (hi - lo), level_fn(0, float(target)))
         if not ok:
-            raise TiltError(f"no static equilibrium at a deck angle of {math.degrees(target):.2f} deg")
+            raise TiltError(f"no static equilibrium found at a deck angle of {math.degrees(target):.2f} deg")
+        z = x.copy()
+        z[rm.IDX_A] = math.tan(float(target))
         out[k] = z
     return out

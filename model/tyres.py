@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import difflib
 import logging
-import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .inputs import UserInputError, number, read_toml
 from .units import DEG, IN_TO_M, LBF_IN_TO_N_M, LBF_PER_IN_TO_N_PER_M
 
 log = logging.getLogger(__name__)
@@ -47,12 +46,8 @@ BASE_KYT_N_PER_M = 3000.0 * LBF_PER_IN_TO_N_PER_M
 BASE_KOVT_NM_PER_RAD = 1000.0 * LBF_IN_TO_N_M / DEG
 
 
-class TyreError(ValueError):
+class TyreError(UserInputError):
     """A tyre code or catalogue entry is unusable; the message says what to enter instead."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -183,20 +178,13 @@ def scaled_properties(size: TyreSize, base_axle_mass_kg: Mapping[str, float]) ->
 
 
 def _num(x: Any, where: str) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0:
-        raise TyreError(f"{where}: expected a positive number, got {x!r}")
-    return float(x)
+    return number(x, where, TyreError, lo=0.0, lo_open=True)
 
 
 def load_tyre_catalog(path: str | Path | None = None) -> TyreCatalog:
     """Read and validate a tyre catalogue TOML (format: config/catalog/README.md)."""
     p = Path(path) if path is not None else TYRE_CATALOG_PATH
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise TyreError(f"cannot read tyre catalogue {p}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TyreError(f"tyre catalogue {p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "tyre catalogue", TyreError)
     if data.get("units") != "SI":
         raise TyreError(f'tyre catalogue {p}: set units = "SI" (N/m, N.m/rad, m, kg) at the top of the file')
     entries: dict[str, dict[str, Any]] = {}

@@ -11,22 +11,22 @@ NA2/NA3 axles is lumped into one equivalent axle, as the report's model does).
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from .inputs import UserInputError, number, read_toml
 from .units import DEG, G0, IN_TO_M, LB_TO_KG, LBF_IN_TO_N_M, LBF_PER_IN_TO_N_PER_M, LBF_TO_N
 
 
-class VehicleError(ValueError):
+class VehicleError(UserInputError):
     """A vehicle description is incomplete or physically impossible; the message names the field."""
 
     def __init__(self, message: str, field_name: str | None = None):
         super().__init__(message)
         self.field_name = field_name
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -295,6 +295,46 @@ DESCRIPTIONS: dict[str, str] = {
 }
 
 
+# Physically plausible range of each input field, SI (kg, m, N/m, N.m/rad, N.m, rad): a value outside is a typing
+# or unit error (ZS1 = 25 km, a mass of 9.2e18 kg), refused when a description is read, never turned into a number.
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    **{n: (0.0, 20_000.0) for n in ("WS2", "WU1", "WU2", "WU3")},
+    "WS3": (0.0, 60_000.0),
+    "WAXL1": (0.0, 20_000.0),
+    "WAXL2": (0.0, 50_000.0),
+    "WAXL3": (0.0, 50_000.0),
+    **{n: (0.2, 1.5) for n in ("T1", "T2", "T3", "S1", "S2", "S3", "R1", "R2", "R3", "FWR")},
+    **{n: (0.0, 0.6) for n in ("A1", "A2", "A3")},
+    **{n: (0.2, 4.5) for n in ("ZS1", "ZS2", "ZS3")},  # 4.5 m: above any legal vehicle height
+    **{n: (0.0, 2.5) for n in ("HR1", "HR2", "HR3", "Z5", "ZFR")},
+    **{n: (1.0e4, 1.0e8) for n in ("KT11", "KT21", "KT31", "KYT1", "KYT2", "KYT3")},
+    **{n: (0.0, 1.0e8) for n in ("KOVT1", "KOVT2", "KOVT3", "KRS1", "KRS2", "KRS3")},
+    "KFR": (1.0e2, 1.0e10),
+    "COULFR": (0.0, 1.0e6),
+    "M5": (1.0e2, 1.0e11),
+    "LASH5": (0.0, 10.0 * DEG),
+    "NA2": (1, 5),
+    "NA3": (1, 5),
+}
+SPRING_MAX_DEFLECTION_M = 0.5  # one spring's table, either way
+SPRING_MAX_FORCE_N = 1.0e6
+
+
+def check_plausible(name: str, x: float, source: str = "vehicle") -> float:
+    """`x` (SI) if within PLAUSIBLE[name], else VehicleError naming the field, its range and unit."""
+    lo, hi = PLAUSIBLE[name]
+    if not lo <= x <= hi:
+        unit = UNITS[name][0]
+        k = {"deg": 1.0 / DEG, "N.m/deg": DEG}.get(unit, 1.0)  # shown in the SI dialect's unit
+        shown, ulo, uhi = x * k, lo * k, hi * k
+        raise VehicleError(
+            f"{source}: {name} ({DESCRIPTIONS[name]}) = {shown:g} {unit} is outside the plausible range "
+            f"{ulo:g}..{uhi:g} {unit}: check the value and its unit",
+            name,
+        )
+    return x
+
+
 def validate(v: Vehicle) -> None:
     """Raise VehicleError naming the first impossible field."""
     for name in SCALAR_FIELDS:
@@ -378,14 +418,13 @@ def vehicle_from_mapping(data: Mapping[str, Any], source: str = "vehicle") -> Ve
         if name in INT_FIELDS:
             if not isinstance(x, int) or isinstance(x, bool):
                 raise VehicleError(f"{source}: {name} must be a whole number, got {x!r}", name)
-            values[name] = x
+            values[name] = int(check_plausible(name, x, source))
             continue
-        if not isinstance(x, (int, float)) or isinstance(x, bool):
-            raise VehicleError(f"{source}: {name} must be a number, got {x!r}", name)
+        x = number(x, f"{source}: {name} ({DESCRIPTIONS[name]})", partial(VehicleError, field_name=name))
         factor = 1.0 if units == "SI" and name != "LASH5" else UNITS[name][2]
         if units == "SI" and UNITS[name][0] == "N.m/deg":
             factor = 1.0 / DEG
-        values[name] = float(x) * factor
+        values[name] = check_plausible(name, x * factor, source)
     springs = data.get("spring")
     if not isinstance(springs, list) or not springs:
         raise VehicleError(f"{source}: missing [[spring]] tables (one per axle 1, 2, 3)", "spring")
@@ -407,8 +446,14 @@ def vehicle_from_mapping(data: Mapping[str, Any], source: str = "vehicle") -> Ve
             raise VehicleError(f"{source}: spring of axle {axle} needs 'deflection' and 'force' lists", f"spring{axle}")
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in d + f):
             raise VehicleError(f"{source}: spring of axle {axle}: every entry must be a number", f"spring{axle}")
+        err = partial(VehicleError, field_name=f"spring{axle}")
+        lim_d, lim_f = SPRING_MAX_DEFLECTION_M / dscale, SPRING_MAX_FORCE_N / fscale
+        du = "m" if units == "SI" else "in"
+        fu = "N" if units == "SI" else "lbf"
+        d = [number(x, f"{source}: spring of axle {axle} deflection", err, lo=-lim_d, hi=lim_d, unit=du) for x in d]
+        f = [number(x, f"{source}: spring of axle {axle} force", err, lo=-lim_f, hi=lim_f, unit=fu) for x in f]
         try:
-            tables[axle] = SpringTable(tuple(float(x) * dscale for x in d), tuple(float(x) * fscale for x in f))
+            tables[axle] = SpringTable(tuple(x * dscale for x in d), tuple(x * fscale for x in f))
         except VehicleError as exc:
             raise VehicleError(f"{source}: axle {axle} {exc}", f"spring{axle}") from None
     for axle in (1, 2, 3):
@@ -424,15 +469,7 @@ def vehicle_from_mapping(data: Mapping[str, Any], source: str = "vehicle") -> Ve
 def load_vehicle_toml(path: str | Path) -> Vehicle:
     """Read a vehicle TOML file (see the module docstring for the layout)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise VehicleError(f"cannot read vehicle file {p}: {exc.strerror}", None) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise VehicleError(f"{p}: not valid TOML: {exc}", None) from None
-    return vehicle_from_mapping(data, source=str(p))
+    return vehicle_from_mapping(read_toml(p, "vehicle file", VehicleError), source=str(p))
 
 
 def vehicle_to_mapping(v: Vehicle, units: str = "SI") -> dict[str, Any]:

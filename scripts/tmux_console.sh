@@ -32,7 +32,9 @@ see() {  # see TEXT TIMEOUT_S: wait until TEXT is on the screen
   exit 1
 }
 
-see "F12 E-STOP" 60
+see "which vehicle drives on?" 60  # the simulated deck without --scenario offers the scenarios first
+tm send-keys -t console Escape     # keep the empty deck
+see "F12 E-STOP" 30
 see "Identify" 20
 echo "--- deck screen"; capture
 tm send-keys -t console F1
@@ -40,7 +42,7 @@ see "Keys: Deck" 10
 tm send-keys -t console Escape
 sleep 0.5  # a lone Escape is told from an Alt+key by its timeout
 tm send-keys -t console v
-see "Vehicle id" 10
+see "Tractor plate" 10
 tm send-keys -t console T M U X 0 1
 see "TMUX01" 10
 echo "--- vehicle screen"; capture

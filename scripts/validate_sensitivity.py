@@ -1,6 +1,8 @@
 """Regenerate Table B2: the +/-10% sensitivity of the first-wheel-lift acceleration for every input, for the
-report's Test #1 and Test #2, beside the report's columns. Writes the table into docs/validation.md between
-the markers and prints it.   Usage: .venv/bin/python scripts/validate_sensitivity.py
+report's Test #1 and Test #2, beside the report's columns, under the model's default (the report's) conventions;
+the effect of each named alternative convention on Test #1/#2 and on a random set; and the drift of the report's
+incremental scheme with its step. Writes the tables into docs/validation.md between the markers and prints them.
+Usage: .venv/bin/python scripts/validate_sensitivity.py
 """
 
 from __future__ import annotations
@@ -11,8 +13,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from model.rollover import first_lift_many  # noqa: E402
-from model.vehicle import Vehicle, VehicleError, load_vehicle_toml  # noqa: E402
+import numpy as np  # noqa: E402
+
+from model.rollmodel import CONVENTIONS, DEFAULT_CONVENTIONS  # noqa: E402
+from model.rollover import first_lift_many, solve_exact, solve_incremental  # noqa: E402
+from model.vehicle import SCALAR_FIELDS, Vehicle, VehicleError, load_vehicle_toml  # noqa: E402
 
 # Table B2: variable -> (test1 -10%, test1 +10%, test2 -10%, test2 +10%); None where the report prints "-".
 REPORT: dict[str, tuple[float | None, float | None, float | None, float | None]] = {
@@ -58,7 +63,7 @@ REPORT: dict[str, tuple[float | None, float | None, float | None, float | None]]
     "FWR": (0.00, 0.00, None, None),
     "LASH5": (0.00, 0.00, None, None),
     "spring1": (-0.62, 0.62, -0.26, 0.26),
-    "spring2": (-1.65, 1.44, -1.57, 1.31),  # Test #1's -10% printed "1.65" (sign lost in the scan)
+    "spring2": (1.65, 1.44, -1.57, 1.31),  # as printed: Test #1 +1.65 at -10% (same sign as +10%: a kink)
     "spring3": (-0.62, 0.21, -1.31, -0.26),
 }
 TABLE1 = ("ZS3", "WS3", "T3", "WAXL3", "S2", "HR2", "T2", "A3")
@@ -76,7 +81,7 @@ def perturbed(v: Vehicle, name: str, f: float) -> Vehicle | None:
         return None
 
 
-def sensitivities(v: Vehicle) -> dict[str, tuple[float | None, float | None]]:
+def sensitivities(v: Vehicle) -> tuple[dict[str, tuple[float | None, float | None]], float]:
     names = list(REPORT)
     variants: list[Vehicle] = [v]
     where: list[tuple[str, int]] = []
@@ -86,11 +91,11 @@ def sensitivities(v: Vehicle) -> dict[str, tuple[float | None, float | None]]:
             if pv is not None:
                 variants.append(pv)
                 where.append((n, k))
-    ay = first_lift_many(variants, step_deg=0.25).ay_g
+    ay = first_lift_many(variants).ay_g
     out: dict[str, list[float | None]] = {n: [None, None] for n in names}
     for (n, k), a in zip(where, ay[1:], strict=True):
         out[n][k] = 100.0 * (a / ay[0] - 1.0)
-    return {n: (x[0], x[1]) for n, x in out.items()}, float(ay[0])  # type: ignore[return-value]
+    return {n: (x[0], x[1]) for n, x in out.items()}, float(ay[0])
 
 
 def fmt(x: float | None) -> str:
@@ -103,10 +108,81 @@ def sign_ok(ours: float | None, rep: float | None) -> bool | None:
     return bool((ours > 0) == (rep > 0))
 
 
+def _write(begin: str, end: str, table: str) -> None:
+    doc = ROOT / "docs" / "validation.md"
+    text = doc.read_text()
+    if begin in text and end in text:
+        pre, rest = text.split(begin, 1)
+        _, post = rest.split(end, 1)
+        doc.write_text(pre + begin + "\n" + table + end + post)
+
+
+def random_set(n: int = 200, seed: int = 11) -> list[Vehicle]:
+    """Test #1 and #2 with every Table B1 input perturbed independently by up to +/-20%."""
+    bases = [load_vehicle_toml(ROOT / "config" / "vehicles" / f"{t}.toml") for t in ("test1", "test2")]
+    rng = np.random.default_rng(seed)
+    out: list[Vehicle] = []
+    while len(out) < n:
+        b = bases[len(out) % 2]
+        ch: dict[str, object] = {f: getattr(b, f) * (1 + 0.2 * rng.uniform(-1, 1)) for f in SCALAR_FIELDS}
+        ch.update(NA2=b.NA2, NA3=b.NA3)
+        try:
+            out.append(b.with_values(**ch))
+        except VehicleError:
+            continue
+    return out
+
+
+def conventions_table() -> str:
+    tests = [load_vehicle_toml(ROOT / "config" / "vehicles" / f"{t}.toml") for t in ("test1", "test2")]
+    rand = random_set()
+    base = first_lift_many(rand).ay_g
+    rows = [
+        "| conventions | frame | KOVT counted for | Test #1 g | Test #2 g | random set: median | mean | 95th pct "
+        "| worst | lifting axle differs |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, cv in CONVENTIONS.items():
+        t = [solve_exact(v, conventions=name) for v in tests]
+        b = first_lift_many(rand, conventions=name)
+        d = 100 * (b.ay_g / base - 1)
+        ok = np.isfinite(d)
+        axle_diff = int(np.sum(b.axle != first_lift_many(rand).axle)) if name != DEFAULT_CONVENTIONS else 0
+        worst = float(d[ok][np.argmax(np.abs(d[ok]))]) if ok.any() else float("nan")
+        rows.append(
+            f"| {name} | {cv.frame} | {'loaded outside tyres' if cv.kovt == 'outside' else 'every tyre'} "
+            f"| {t[0].threshold_g:.4f} | {t[1].threshold_g:.4f} | {np.median(d[ok]):+.2f}% | {np.mean(d[ok]):+.2f}% "
+            f"| {np.percentile(np.abs(d[ok]), 95):.2f}% | {worst:+.2f}% | {axle_diff} of {len(rand)} |"
+        )
+    return (
+        "\n".join(rows)
+        + f"\n\nRandom set: {len(rand)} vehicles, Test #1 and #2 with every Table B1 input perturbed independently by "
+        "up to +/-20% (`random_set` in the script); differences are against the report's conventions, the 95th "
+        "percentile of their magnitude.\n"
+    )
+
+
+def drift_table() -> str:
+    tests = {t: load_vehicle_toml(ROOT / "config" / "vehicles" / f"{t}.toml") for t in ("test1", "test2")}
+    exact = {t: solve_exact(v).threshold_g for t, v in tests.items()}
+    rows = ["| step deg | Test #1 g | drift | Test #2 g | drift |", "|---:|---:|---:|---:|---:|"]
+    for st in (0.5, 0.2, 0.1, 0.05, 0.02, 0.01):
+        a = {t: solve_incremental(v, st).threshold_g for t, v in tests.items()}
+        rows.append(
+            f"| {st:g} | {a['test1']:.4f} | {100 * (a['test1'] / exact['test1'] - 1):+.2f}% "
+            f"| {a['test2']:.4f} | {100 * (a['test2'] / exact['test2'] - 1):+.2f}% |"
+        )
+    return (
+        "\n".join(rows)
+        + f"\n\nExact (`solve_exact`): Test #1 {exact['test1']:.4f} g, Test #2 {exact['test2']:.4f} g. The incremental "
+        "scheme in the listing's step order (model/rollover.py `solve_incremental`).\n"
+    )
+
+
 def main() -> int:
     rows = []
-    nominal = {}
-    sens = {}
+    nominal: dict[str, float] = {}
+    sens: dict[str, dict[str, tuple[float | None, float | None]]] = {}
     for t in ("test1", "test2"):
         v = load_vehicle_toml(ROOT / "config" / "vehicles" / f"{t}.toml")
         sens[t], nominal[t] = sensitivities(v)
@@ -127,24 +203,36 @@ def main() -> int:
             f"| {mark} | {fmt(o1[0])} | {fmt(rep[0])} | {fmt(o1[1])} | {fmt(rep[1])} | "
             f"{fmt(o2[0])} | {fmt(rep[2])} | {fmt(o2[1])} | {fmt(rep[3])} | {verdict} |"
         )
+    diffs = []
+    for n, rep in REPORT.items():
+        o1, o2 = sens["test1"][n], sens["test2"][n]
+        for ours, r, col in ((o1[0], rep[0], "T1 -10%"), (o1[1], rep[1], "T1 +10%"), (o2[0], rep[2], "T2 -10%"),
+                             (o2[1], rep[3], "T2 +10%")):  # fmt: skip
+            if ours is not None and r is not None:
+                diffs.append((abs(ours - r), n, col, ours, r))
+    within = {pp: sum(d[0] <= pp for d in diffs) for pp in (0.5, 1.0)}
+    big = sorted((d for d in diffs if d[0] > 1.0), reverse=True)
     table = (
-        f"Nominal first-wheel-lift acceleration (exact solver): Test #1 {nominal['test1']:.4f} g, "
-        f"Test #2 {nominal['test2']:.4f} g (report, implied by its 0.001-g steps: about 0.486 g and 0.381 g).\n\n"
+        f'Nominal first-wheel-lift acceleration (exact solver, conventions "{DEFAULT_CONVENTIONS}"): Test #1 '
+        f"{nominal['test1']:.4f} g, Test #2 {nominal['test2']:.4f} g (report, implied by its 0.001-g steps: about "
+        "0.486 g and 0.381 g).\n\n"
         + header
         + "\n"
         + "\n".join(rows)
         + "\n\nBold: the eight parameters of Table 1. 'sign' compares the direction of each change where both the "
-        "report's and our value exceed the rounding (0.3% and 0.05%).\n"
+        "report's and our value exceed the rounding (0.3% and 0.05%).\n\n"
+        f"Of the {len(diffs)} entries the report prints, {within[0.5]} ({100 * within[0.5] / len(diffs):.0f}%) are "
+        f"within 0.5 percentage points of ours and {within[1.0]} ({100 * within[1.0] / len(diffs):.0f}%) within "
+        f"1 pp. Over 1 pp: " + ", ".join(f"{n} {col} ({o:+.2f} vs {r:+.2f})" for _, n, col, o, r in big) + ".\n"
     )
     print(table)
-    doc = ROOT / "docs" / "validation.md"
-    begin, end = "<!-- sensitivity:begin -->", "<!-- sensitivity:end -->"
-    if doc.exists():
-        text = doc.read_text()
-        if begin in text and end in text:
-            pre, rest = text.split(begin, 1)
-            _, post = rest.split(end, 1)
-            doc.write_text(pre + begin + "\n" + table + end + post)
+    _write("<!-- sensitivity:begin -->", "<!-- sensitivity:end -->", table)
+    conv = conventions_table()
+    print(conv)
+    _write("<!-- conventions:begin -->", "<!-- conventions:end -->", conv)
+    drift = drift_table()
+    print(drift)
+    _write("<!-- drift:begin -->", "<!-- drift:end -->", drift)
     if bad:
         print("Table 1 parameters whose sign differs:", ", ".join(bad))
         return 1

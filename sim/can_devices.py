@@ -31,6 +31,9 @@ _RPDO1 = struct.Struct("<Hi")
 _TPDO1 = struct.Struct("<HiH")
 _TPDO2 = struct.Struct("<iI")
 _INCL_TPDO1 = struct.Struct("<hHB")
+STO_FAULT_CODE = 0x5441  # EMCY: safe torque off active
+NMT_ABORT_FAULT_CODE = 0x8140  # EMCY: recovered from bus off / communication aborted (left OPERATIONAL)
+HEARTBEAT_FAULT_CODE = 0x8130  # EMCY: heartbeat (life guard) error
 
 
 class SimCanDevice:
@@ -132,6 +135,9 @@ class SimJackDrive(SimCanDevice):
         self.consumer_timeout_s = 0.0  # 0x1016:1 bits 0-15 in ms
         self._last_master_hb_s: float | None = None
         self._t_s = 0.0
+        # safe torque off: the station's hardware safe-stop output wired to the drive's STO input (True = torque
+        # off). Works whatever the CAN link does: the power stage is cut and the brake stops the jack.
+        self.sto = False
         network.subscribe(0x200 + node_id, self._on_rpdo1)
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
@@ -184,6 +190,8 @@ class SimJackDrive(SimCanDevice):
     def _apply_controlword(self, cw: int) -> None:
         old = self.state
         new, taken = cia402.step(self.state, cw, self.controlword)
+        if self.sto and 15 in taken:
+            new, taken = old, []  # no fault reset while the safe torque off input is active
         self.controlword = cw
         self.state = new
         self.transitions.extend(taken)
@@ -238,9 +246,26 @@ class SimJackDrive(SimCanDevice):
         self._send(0x80 + self.node_id, struct.pack("<HB5s", code, 0x11 if code >> 12 == 8 else 0x03, bytes(5)))
         self._send_status()
 
+    def set_sto(self, active: bool) -> None:
+        """The STO input (the station's safe-stop output): True cuts the torque and brakes the jack at once."""
+        with self.lock:
+            self.sto = active
+            if active and self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+                self._enter_fault(STO_FAULT_CODE)
+
     def _tick_state(self, t_s: float) -> None:
         self._t_s = t_s
         faulted = self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE)
+        if self.sto:
+            self.jack.command_velocity_m_s = 0.0
+            self.jack.decel_m_s2 = self._od_default(0x6085) * UM
+            if not faulted:
+                self._enter_fault(STO_FAULT_CODE)
+                return
+        if self.nmt_state != 5 and self.state in cia402.ENABLED_STATES and not faulted:
+            # NMT stop (or pre-operational) while enabled: the abort-connection reaction (0x6007) faults the drive
+            self._enter_fault(NMT_ABORT_FAULT_CODE)
+            return
         if (
             self.consumer_node_id
             and self.consumer_timeout_s > 0
@@ -249,7 +274,7 @@ class SimJackDrive(SimCanDevice):
         ):
             self._last_master_hb_s = None  # one EMCY per loss; re-armed by the next station heartbeat
             if not faulted:
-                self._enter_fault(0x8130)  # heartbeat / life guard error: the station is gone, stop the deck
+                self._enter_fault(HEARTBEAT_FAULT_CODE)  # heartbeat / life guard error: the station is gone, stop
                 return
         fault = self.faults.active(FaultKind.DRIVE_FAULT, "drive")
         if fault is not None and fault is not self._latched_fault and not faulted:

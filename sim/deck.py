@@ -75,6 +75,9 @@ class SimClock:
         self._deck = deck
 
     def now_s(self) -> float:
+        died = self._deck.died_wall_s
+        if died is not None:  # a dead physics thread freezes data time: let it run on so every watchdog fires
+            return self._deck.world.t_s + (time.monotonic() - died) * self._deck.config.time_scale
         return self._deck.world.t_s
 
     def sleep_s(self, dt_s: float) -> None:
@@ -135,6 +138,7 @@ class SimDeck:
         self._loadcell_faults: frozenset[tuple[str, str]] = frozenset()
         self.steps = 0
         self.physics_error: BaseException | None = None
+        self.died_wall_s: float | None = None  # host monotonic time the physics thread died
 
     # ---- life cycle -----------------------------------------------------------------------------------------
     def start(self, run: bool = True) -> SimDeck:
@@ -310,7 +314,7 @@ class SimDeck:
     def _channel_of(self, target: str) -> int:
         if target in PAD_ORDER:
             return self.config.channel_map[PAD_ORDER.index(target)]
-        return int(target)
+        return int(target)  # sim.faults.Fault only lets "0".."3" through
 
     def _run(self) -> None:
         cfg = self.config
@@ -341,6 +345,21 @@ class SimDeck:
         except BaseException as exc:  # noqa: BLE001 - recorded for the owner: a dead physics thread must be seen
             logger.exception("simulated deck physics thread died")
             self.physics_error = exc
+            self._die()
+
+    def _die(self) -> None:
+        """The physics is gone: every device falls silent (the station sees lost devices, never frozen ones)."""
+        self.died_wall_s = time.monotonic()
+        for dev in self._devices:
+            try:
+                with dev.lock:
+                    dev._set_silent(True)
+            except Exception:  # noqa: BLE001 - silence the others anyway
+                logger.exception("could not silence the simulated %s", dev.name)
+        if self.strip is not None and not self.strip.silent:
+            self.strip.go_silent()
+        if self.indicator is not None:
+            self.indicator.set_silent(True)
 
     # ---- instructor / tests ---------------------------------------------------------------------------------
     def inject(self, fault: Fault) -> Fault:

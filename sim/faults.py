@@ -7,6 +7,7 @@ duration (None = until cleared), plus kind-specific parameters. The world and th
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -29,6 +30,10 @@ class FaultKind(Enum):
 
 
 DEVICES = ("drive", "inclinometer", "strip", "loadcells")
+PADS = ("high_front", "high_rear", "low_front", "low_rear")  # load-cell targets by pad corner ...
+CHANNELS = ("0", "1", "2", "3")  # ... or by indicator channel
+CARGO_GROUPS = ("front", "tractor_rear", "trailer")
+_LOADCELL_KINDS = frozenset({"loadcell_dead", "loadcell_saturated", "loadcell_noisy"})
 _DEFAULT_TARGET = {
     FaultKind.DRIVE_FAULT: "drive",
     FaultKind.INCLINOMETER_STUCK: "inclinometer",
@@ -38,6 +43,17 @@ _DEFAULT_TARGET = {
     FaultKind.VEHICLE_CREEP: "vehicle",
     FaultKind.CARGO_SHIFT: "vehicle",
 }
+
+
+def allowed_targets(kind: FaultKind) -> tuple[str, ...]:
+    """The targets a fault of ``kind`` can have: anything else is refused before it reaches the physics."""
+    if kind is FaultKind.DEVICE_SILENT:
+        return DEVICES
+    if kind.value in _LOADCELL_KINDS:
+        return PADS + CHANNELS
+    if kind is FaultKind.CARGO_SHIFT:
+        return ("vehicle", *CARGO_GROUPS)
+    return (_DEFAULT_TARGET[kind],)
 
 
 class FaultConfigError(ValueError):
@@ -57,6 +73,21 @@ class Fault:
     start_s: float | None = None
     duration_s: float | None = None
     params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kind, FaultKind):
+            raise FaultConfigError(f"fault kind {self.kind!r} is not one of {', '.join(k.value for k in FaultKind)}")
+        allowed = allowed_targets(self.kind)
+        if self.target not in allowed:
+            raise FaultConfigError(
+                f"{self.kind.value}: target {self.target!r} is not known; use one of {', '.join(allowed)}"
+            )
+        for key, val in (("at_s", self.start_s), ("duration_s", self.duration_s)):
+            if val is not None and not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
+                raise FaultConfigError(f"{self.kind.value}.{key}: expected a number >= 0, got {val!r}")
+        for k, v in self.params.items():
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise FaultConfigError(f"{self.kind.value}.{k}: expected a finite number, got {v!r}")
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -81,19 +112,22 @@ def fault_from_mapping(data: Mapping[str, Any], where: str = "fault") -> Fault:
     target = str(data.get("target", _DEFAULT_TARGET.get(kind, "")))
     if not target:
         raise FaultConfigError(f"{where}.target: {kind.value} needs a target")
-    if kind is FaultKind.DEVICE_SILENT and target not in DEVICES:
-        raise FaultConfigError(f"{where}.target: {target!r} is not a device; use one of {', '.join(DEVICES)}")
+    if target not in allowed_targets(kind):
+        what = "a device" if kind is FaultKind.DEVICE_SILENT else f"a target of {kind.value}"
+        raise FaultConfigError(
+            f"{where}.target: {target!r} is not {what}; use one of {', '.join(allowed_targets(kind))}"
+        )
     params: dict[str, float] = {}
     for k, v in data.items():
         if k in ("kind", "target", "at_s", "duration_s"):
             continue
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise FaultConfigError(f"{where}.{k}: expected a number, got {v!r}")
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise FaultConfigError(f"{where}.{k}: expected a finite number, got {v!r}")
         params[k] = float(v)
     at = data.get("at_s")
     dur = data.get("duration_s")
     for key, val in (("at_s", at), ("duration_s", dur)):
-        if val is not None and (not isinstance(val, (int, float)) or val < 0):
+        if val is not None and (not isinstance(val, (int, float)) or isinstance(val, bool) or not val >= 0):
             raise FaultConfigError(f"{where}.{key}: expected a number >= 0, got {val!r}")
     return Fault(kind, target, None if at is None else float(at), None if dur is None else float(dur), params)
 

@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import logging
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from model.recording import GROUP_NAMES, AxleGeometry, OperatorEntries
+from model.inputs import UserInputError, number, read_toml
+from model.recording import GROUP_NAMES, AxleGeometry, OperatorEntries, entries_from_mapping
 from model.vehicle import Vehicle, VehicleError, load_vehicle_toml, vehicle_from_mapping, vehicle_to_mapping
 from sim.faults import Fault, FaultConfigError, fault_from_mapping
 from sim.vehicle_motion import (
@@ -73,12 +73,8 @@ _TOP_KEYS = {
 _GROUP_INDEX = {"front": 1, "tractor_rear": 2, "trailer": 3}
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserInputError):
     """A scenario that cannot be used; the message names the file and the key and says what to do."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)
@@ -173,12 +169,7 @@ class Scenario:
 
 
 def _num(x: Any, where: str, lo: float | None = None, hi: float | None = None) -> float:
-    if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(float(x)):
-        raise ScenarioError(f"{where}: expected a number, got {x!r}")
-    v = float(x)
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise ScenarioError(f"{where}: {v:g} is outside {lo:g}..{hi:g}")
-    return v
+    return number(x, where, ScenarioError, lo=lo, hi=hi)
 
 
 def _table(d: Mapping[str, Any], key: str, where: str, required: bool = True) -> Mapping[str, Any]:
@@ -206,11 +197,11 @@ def _catalog_ids(catalog_dir: Path) -> tuple[dict[str, set[str]], set[str]]:
         for p in (catalog_dir / f"{stem}.toml", catalog_dir / f"{stem}.local.toml"):
             if not p.exists():
                 continue
-            try:
-                data = tomllib.loads(p.read_text(encoding="utf-8"))
-            except (OSError, tomllib.TOMLDecodeError) as exc:
-                raise ScenarioError(f"cannot read catalogue {p}: {exc}") from None
-            for e in data.get(key, []):
+            data = read_toml(p, "catalogue", ScenarioError)
+            listed = data.get(key, [])
+            for e in listed if isinstance(listed, list) else []:
+                if not isinstance(e, Mapping):
+                    continue
                 if key == "suspension":
                     ids = [e.get("id"), *e.get("aliases", [])]
                     for i in ids:
@@ -224,6 +215,7 @@ def _catalog_ids(catalog_dir: Path) -> tuple[dict[str, set[str]], set[str]]:
 def _entries(d: Mapping[str, Any], where: str, catalog_dir: Path) -> OperatorEntries:
     allowed = set(OperatorEntries.__dataclass_fields__)
     _unknown(d, allowed, where)
+    entries_from_mapping(d, where, ScenarioError)  # types, shapes and plausible ranges first
     susp_ids, tyre_codes = _catalog_ids(catalog_dir)
     for key in ("tyres", "suspensions", "spring_spacing_m", "axle_rating_kg", "spring_curves", "leaf_springs"):
         t = d.get(key, {})
@@ -257,8 +249,7 @@ def _entries(d: Mapping[str, Any], where: str, catalog_dir: Path) -> OperatorEnt
         raise ScenarioError(f'{where}.tractor_size: must be "small" or "large", got {d.get("tractor_size")!r}')
     if d.get("trailer_width", "wide") not in ("wide", "8ft"):
         raise ScenarioError(f'{where}.trailer_width: must be "wide" or "8ft", got {d.get("trailer_width")!r}')
-    values: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in d.items()}
-    return OperatorEntries(**values)
+    return entries_from_mapping(d, where, ScenarioError)
 
 
 def _layout(d: Mapping[str, Any], vehicle: Vehicle, where: str) -> tuple[VehicleLayout, float, float]:
@@ -381,17 +372,10 @@ def load_scenario(
     p = Path(name_or_path)
     if p.suffix != ".toml":
         p = directory / f"{name_or_path}.toml"
-        if not p.exists():
+        if "\0" in str(name_or_path) or not p.exists():
             known = ", ".join(scenario_names(directory)) or "none"
             raise ScenarioError(f"no scenario named {name_or_path!r} (known: {known})")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml(p, "scenario", ScenarioError)
     return scenario_from_mapping(data, str(p), p.parent, catalog_dir)
 
 
@@ -455,5 +439,16 @@ def build_sim_deck(
         c = loads.loads(world.deck_angle_rad, on_pad(motion, scale), world.t_s)
         return (c.high_front_n, c.high_rear_n, c.low_front_n, c.low_rear_n)
 
+    def cargo_shift(fault: Any) -> None:
+        """A CARGO_SHIFT fault starts (shift the groups it names, or those on the pads) or ends (None)."""
+        if fault is None:
+            loads.clear_cargo_shift()
+            return
+        groups = [fault.target] if fault.target in GROUP_NAMES else list(on_pad(motion, scale))
+        for g in groups:
+            loads.shift_cargo(g, fault.param("dy_m", 0.1))
+
     logger.info("sim deck with scenario %s (%s)", s.name, s.title)
-    return SimDeck(cfg, vehicle=motion, pad_load_model=pad_loads, strip_placement=StripPlacement(x_m=strip_x_m))
+    deck = SimDeck(cfg, vehicle=motion, pad_load_model=pad_loads, strip_placement=StripPlacement(x_m=strip_x_m))
+    deck.world.cargo_shift_hook = cargo_shift
+    return deck

@@ -7,28 +7,29 @@ a ``StationConfigError`` naming the key ("[drive] node_id: ...") and saying what
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
+
+from model.inputs import UserInputError, number, plain_text, read_toml
+from model.rollmodel import CONVENTIONS
 
 DEFAULT_PATH = Path(__file__).resolve().parent.parent / "config" / "station.toml"
 HARD_MAX_ANGLE_DEG = 7.5
 
 
-class StationConfigError(ValueError):
+class StationConfigError(UserInputError):
     """A station config that cannot be used; the message names the file and the key."""
-
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)
 class StationInfo:
     id: str = "station-1"
     name: str = "Tilt-deck station"
+    location: str = ""  # where the deck stands (on the ticket), e.g. "SH1 Bombay weigh station"
+    timezone: str = ""  # IANA zone for the ticket's local time, e.g. "Pacific/Auckland" ("": the host's zone)
+    data_dir: str = ""  # the station's own files (supervisor PIN): "" = $TILTDECK_DATA_DIR or ~/.local/share/tiltdeck
 
 
 @dataclass(frozen=True)
@@ -112,8 +113,8 @@ class SafetySettings:
     lift_margin_deg: float = 0.5
     standstill_window_s: float = 1.0
     standstill_max_std_n: float = 150.0
-    creep_total_frac: float = 0.04
-    creep_front_share: float = 0.05
+    creep_total_frac: float = 0.02
+    creep_front_share: float = 0.01
     cargo_shift_share: float = 0.03
     angle_disagreement_deg: float = 0.4
     estop_input: str = ""  # name of the digital input wired to the e-stop ("" = none)
@@ -143,6 +144,18 @@ class TicketConfig:
 
 
 @dataclass(frozen=True)
+class CalibrationConfig:
+    interval_days: float = 30.0  # a calibration older than this is overdue
+    overdue: str = "warn"  # "warn": inspect with a warning on the ticket | "refuse": no inspection until calibrated
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    # the roll model's conventions (model.rollmodel.CONVENTIONS): "report" is the report's listing
+    conventions: str = "report"
+
+
+@dataclass(frozen=True)
 class LogConfig:
     url: str = "sqlite:///station-log.sqlite"
 
@@ -169,6 +182,8 @@ class StationConfig:
     verdict: VerdictConfig
     ticket: TicketConfig
     log: LogConfig
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    model: ModelSettings = field(default_factory=ModelSettings)
     source: str = "<defaults>"
 
 
@@ -189,13 +204,15 @@ def _section(cls: type[T], data: Any, name: str, src: str) -> T:
     for key, value in data.items():
         want = type(getattr(defaults, key))
         if want is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+            value = number(value, f"{src}: [{name}] {key}", StationConfigError)
         if not isinstance(value, want) or (want is int and isinstance(value, bool)):
             raise StationConfigError(
                 f"{src}: [{name}] {key} = {value!r}: expected {want.__name__} (default {getattr(defaults, key)!r})"
             )
         if isinstance(value, float) and not math.isfinite(value):
             raise StationConfigError(f"{src}: [{name}] {key} must be a finite number")
+        if isinstance(value, str):
+            value = plain_text(value, f"{src}: [{name}] {key}", StationConfigError, max_len=1000)
         kwargs[key] = value
     return cls(**kwargs)
 
@@ -205,8 +222,40 @@ def _check(cond: bool, src: str, key: str, message: str) -> None:
         raise StationConfigError(f"{src}: {key} {message}")
 
 
+# Allowed range of every value a guard depends on (docs/hardware.md, "Safety settings"): outside it a guard is
+# as good as off (or trips on noise), so the station refuses the file. (section, key) -> (low, high, what).
+SAFETY_RANGES: dict[tuple[str, str], tuple[float, float, str]] = {
+    ("safety", "high_side_min_share"): (0.05, 0.30, "high-side share H/(H+L) that stops a tilt"),
+    ("safety", "lift_margin_deg"): (0.1, 2.0, "deg: the lift-trend guard's margin"),
+    ("safety", "standstill_window_s"): (0.5, 5.0, "s of standstill before weighing or tilting"),
+    ("safety", "standstill_max_std_n"): (10.0, 1000.0, "N: scale-total std that still counts as standstill"),
+    ("safety", "creep_total_frac"): (0.005, 0.10, "relative change of the scale total that is creep"),
+    ("safety", "creep_front_share"): (0.005, 0.10, "change of the front-cell share that is creep"),
+    ("safety", "cargo_shift_share"): (0.005, 0.10, "jump of H/(H+L) off its trend that is a cargo shift"),
+    ("safety", "angle_disagreement_deg"): (0.1, 1.0, "deg between inclinometer and jacks"),
+    ("safety", "heartbeat_timeout_ms"): (50.0, 2000.0, "ms without a device's heartbeat or data"),
+    ("drive", "max_velocity_m_s"): (0.001, 0.05, "m/s of jack stroke"),
+    ("drive", "consumer_timeout_ms"): (50.0, 2000.0, "ms: the drive's own watch on the station's heartbeat"),
+    ("loadcells", "rate_hz"): (10.0, 1000.0, "Hz of load-cell frames"),
+    ("loadcells", "full_scale_n"): (1e3, 1e6, "N per cell"),
+    ("tilt", "hold_s"): (0.0, 60.0, "s held at the tilt angle"),
+}
+
+
+def _validate_ranges(c: StationConfig) -> None:
+    for (section, key), (lo, hi, what) in SAFETY_RANGES.items():
+        v = getattr(getattr(c, section), key)
+        _check(
+            lo <= v <= hi,
+            c.source,
+            f"[{section}] {key}",
+            f"= {v!r} is outside its allowed range {lo:g}..{hi:g} ({what}); see docs/hardware.md, Safety settings",
+        )
+
+
 def _validate(c: StationConfig) -> None:
     s = c.source
+    _validate_ranges(c)
     _check(c.hardware.kind in ("sim", "canopen+serial"), s, "[hardware] kind", "must be 'sim' or 'canopen+serial'")
     _check(c.hardware.time_scale > 0, s, "[hardware] time_scale", "must be > 0")
     ids = {"[drive] node_id": c.drive.node_id, "[inclinometer] node_id": c.inclinometer.node_id}
@@ -256,6 +305,9 @@ def _validate(c: StationConfig) -> None:
     _check(c.ticket.backend in ("file", "lp", "escpos"), s, "[ticket] backend", "must be 'file', 'lp' or 'escpos'")
     _check(c.verdict.policy in ("threshold",), s, "[verdict] policy", "must be 'threshold'")
     _check(0.5 <= c.verdict.confidence < 1.0, s, "[verdict] confidence", "must be in [0.5, 1)")
+    _check(c.calibration.interval_days > 0, s, "[calibration] interval_days", "must be > 0 days")
+    _check(c.calibration.overdue in ("warn", "refuse"), s, "[calibration] overdue", "must be 'warn' or 'refuse'")
+    _check(c.model.conventions in CONVENTIONS, s, "[model] conventions", f"must be one of {sorted(CONVENTIONS)}")
 
 
 def _thresholds(data: Any, src: str) -> dict[str, Threshold]:
@@ -270,12 +322,13 @@ def _thresholds(data: Any, src: str) -> dict[str, Threshold]:
         g, source = entry["threshold_g"], entry["source"]
         if not isinstance(g, (int, float)) or isinstance(g, bool) or not isinstance(source, str):
             raise StationConfigError(f"{src}: [thresholds.{cls_name}] threshold_g must be a number, source a string")
-        out[str(cls_name)] = Threshold(float(g), source)
+        g = number(g, f"{src}: [thresholds.{cls_name}] threshold_g", StationConfigError)
+        out[str(cls_name)] = Threshold(g, source)
     return out
 
 
 SECTIONS = ("station", "hardware", "drive", "inclinometer", "strip", "loadcells", "deck", "tilt", "safety",
-            "thresholds", "verdict", "ticket", "log")  # fmt: skip
+            "thresholds", "verdict", "ticket", "log", "calibration", "model")  # fmt: skip
 
 
 def station_config_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> StationConfig:
@@ -297,6 +350,8 @@ def station_config_from_mapping(data: Mapping[str, Any], source: str = "<mapping
         verdict=_section(VerdictConfig, data.get("verdict"), "verdict", source),
         ticket=_section(TicketConfig, data.get("ticket"), "ticket", source),
         log=_section(LogConfig, data.get("log"), "log", source),
+        calibration=_section(CalibrationConfig, data.get("calibration"), "calibration", source),
+        model=_section(ModelSettings, data.get("model"), "model", source),
         source=source,
     )
     _validate(cfg)
@@ -307,11 +362,9 @@ def load_station_config(path: str | Path | None = None) -> StationConfig:
     """Load and validate the station TOML (default: config/station.toml of this repository)."""
     p = Path(path) if path is not None else DEFAULT_PATH
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise StationConfigError(f"cannot read station config {p}: {exc.strerror}; pass --config FILE") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StationConfigError(f"{p}: not valid TOML: {exc}") from None
+        data = read_toml(p, "station config", StationConfigError)
+    except StationConfigError as exc:
+        if not exc.user_message.startswith("cannot read"):
+            raise
+        raise StationConfigError(f"{exc.user_message}; pass --config FILE") from None
     return station_config_from_mapping(data, str(p))

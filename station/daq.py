@@ -185,6 +185,7 @@ class DeckState:
     load_motion: bool = False
     load_faults: tuple[str, ...] = ()
     strip_closed: frozenset[int] = frozenset()
+    log_error: str = ""  # why the raw-sample log cannot take samples ("" while it can): a safety trip
     inputs: tuple[tuple[str, bool], ...] = ()
     last_host_s: tuple[tuple[str, float], ...] = ()  # per stream: host time (unscaled, s) of the last sample
 
@@ -207,7 +208,8 @@ class StampedSample:
 
 
 class RawSink(Protocol):
-    """Where raw samples go first (the log writer): must not block (it queues and batches)."""
+    """Where raw samples go first (the log writer): must not block (it queues and batches). A sink that raises
+    cannot take samples: the Daq puts the reason into DeckState.log_error (a safety trip) and stops writing."""
 
     def write(self, sample: StampedSample) -> None: ...
 
@@ -252,6 +254,8 @@ class Daq:
         self.angle_ring = Ring(n_loads, 2)  # t, angle_rad
         self.drive_ring = Ring(n_loads, 3)  # t, jack_angle_rad, velocity
         self.strip_events: deque[tuple[float, frozenset[int]]] = deque(maxlen=20000)
+        # load samples that carried a fault (overload, channel fault, noisy): (t, faults), sparse
+        self.load_fault_marks: deque[tuple[float, tuple[str, ...]]] = deque(maxlen=n_loads)
         self.counters = DaqCounters()
         self._started = False
 
@@ -272,6 +276,25 @@ class Daq:
             return self._state
 
     @property
+    def log_error(self) -> str:
+        """Why the raw-sample log failed ("" while it takes samples)."""
+        return self.latest().log_error
+
+    def sink_not_ready(self) -> str | None:
+        """Why the sink could not take a tilt's samples now (its own ``not_ready()`` check: write access, free
+        space), or None when it can or cannot tell."""
+        if self._state.log_error:
+            return f"the raw-sample log failed: {self._state.log_error}"
+        check = getattr(self.sink, "not_ready", None)
+        if check is None:
+            return None
+        try:
+            reason: str | None = check()
+        except Exception as exc:  # noqa: BLE001 - a check that fails is itself a reason
+            reason = f"the log check failed: {exc}"
+        return reason
+
+    @property
     def lost_samples(self) -> int:
         return sum(c.lost for c in self.clocks.values())
 
@@ -284,12 +307,15 @@ class Daq:
             host_s = (raw.host_t_s - self._epoch) * self.time_scale
             t_s = self.clocks[stream].stamp(raw.counter, host_s)
             stamped = StampedSample(t_s, stream, raw)
-            if self.sink is not None:
+            if self.sink is not None and not self._state.log_error:
                 try:
                     self.sink.write(stamped)
-                except Exception:  # noqa: BLE001 - a log failure must not stop the acquisition
+                except Exception as exc:  # noqa: BLE001 - a log failure must not stop the acquisition ...
+                    # ... but it is a safety trip: raw samples are stored before anything is computed from them
                     self.counters.sink_errors += 1
-                    log.exception("raw sample sink failed")
+                    why = getattr(exc, "user_message", None) or f"{type(exc).__name__}: {exc}"
+                    log.error("raw-sample log failed, no more samples are written: %s", why, exc_info=exc)
+                    self._state = replace(self._state, log_error=str(why))
             self.counters.samples[stream] += 1
             self._last_host[stream] = raw.host_t_s
             self._state = self._update(self._state, stamped)
@@ -308,6 +334,8 @@ class Daq:
         if isinstance(raw, LoadSample):
             ld = raw.loads
             self.loads_ring.push((t, ld.high_front_n, ld.high_rear_n, ld.low_front_n, ld.low_rear_n))
+            if raw.faults:
+                self.load_fault_marks.append((t, raw.faults))
             return replace(
                 s, t_s=t, loads=ld, loads_t_s=t, load_motion=raw.motion, load_faults=raw.faults, last_host_s=hosts
             )
@@ -341,6 +369,22 @@ class Daq:
         with self._lock:
             t_end = self._state.loads_t_s
             return self.loads_ring.since(t_end - duration_s)
+
+    def load_faults_between(self, t0_s: float, t1_s: float = math.inf) -> list[str]:
+        """The distinct load-cell faults of the samples in [t0_s, t1_s] (station time), in order of appearance."""
+        found: list[tuple[str, ...]] = []
+        with self._lock:
+            for t, fs in reversed(self.load_fault_marks):  # newest first: stop at the window's start
+                if t < t0_s:
+                    break
+                if t <= t1_s:
+                    found.append(fs)
+        return list(dict.fromkeys(f for fs in reversed(found) for f in fs))
+
+    def window_faults(self, duration_s: float) -> list[str]:
+        """The load-cell faults in the last ``duration_s`` of load samples (the weighing window)."""
+        t_end = self.latest().loads_t_s
+        return self.load_faults_between(t_end - duration_s, t_end)
 
     def tilt_rows(self, t0_s: float, t1_s: float) -> np.ndarray:
         """Load rows in [t0_s, t1_s] with the inclinometer angle at each load time (rad) as column 5.

@@ -82,9 +82,11 @@ class HardwareDeckPort:
         self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
         self._axles_from = -1
         self._pending: queue.SimpleQueue[tuple[int, str, float] | None] = queue.SimpleQueue()
+        self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()  # "call" commands, in order
         self._gen = 0  # bumped by stop_now: queued commands of an older generation are dropped
         self._lock = threading.Lock()
         self.command_errors: list[str] = []
+        self._safe_stopped = False
         self._worker = threading.Thread(target=self._run, name="deck-commands", daemon=True)
         self._worker.start()
         hw.drive.add_listener(self._on_drive)
@@ -116,7 +118,8 @@ class HardwareDeckPort:
 
     def _on_angle(self, r: Any) -> None:
         self._angle = r.angle_rad
-        self._emit(AngleSample(None, self.clock(), r.angle_rad))
+        counter = getattr(getattr(r, "stamp", None), "device_counter", None)  # 16-bit TPDO counter: the step guard
+        self._emit(AngleSample(None if counter is None else int(counter), self.clock(), r.angle_rad))
 
     def _on_strip(self, ev: Any) -> None:
         self._emit(StripEvent(None, self.clock(), frozenset(ev.closed)))
@@ -125,8 +128,10 @@ class HardwareDeckPort:
         t = self._tare
         loads = PadLoads(p.high_front_n - t[0], p.high_rear_n - t[1], p.low_front_n - t[2], p.low_rear_n - t[3])
         self._loads = loads
-        faults = tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o) + tuple(
-            f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f
+        faults = (
+            tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o)
+            + tuple(f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f)
+            + tuple(f"noisy {n}" for n, z in zip(_PADS, getattr(p, "noisy", ()), strict=False) if z)
         )
         self._emit(LoadSample(int(p.seq), self.clock(), loads, bool(p.motion), faults))
 
@@ -136,6 +141,40 @@ class HardwareDeckPort:
             self._gen += 1
             self._direction = 0
         self.hw.drive.quick_stop()
+
+    def safe_stop(self, reason: str) -> list[str]:
+        """The drive does not answer: use every channel left, at once, from the calling thread. Stop the
+        station's heartbeat (the drive's consumer watchdog 0x1016 faults it), send NMT stop (its abort-connection
+        reaction), and trip the hardware safe-stop output. Returns what was done, in plain words."""
+        with self._lock:
+            self._gen += 1
+            self._direction = 0
+            self._safe_stopped = True
+        done: list[str] = []
+        drive = self.hw.drive
+        for what, step in (
+            ("station heartbeat stopped (drive consumer watchdog)", drive.stop_master_heartbeat),
+            ("NMT stop sent to the drive", drive.nmt_stop),
+            (f"safe-stop output {self.hw.safe_stop.name} tripped", lambda: self.hw.safe_stop.trip(reason)),
+        ):
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - every channel is tried, whatever the others do
+                log.error("safe stop: %s failed: %s", what, exc)
+                continue
+            if "output" in what and not self.hw.safe_stop.wired:
+                what = "no hardware safe-stop output is wired"
+            done.append(what)
+        return done
+
+    @property
+    def safe_stopped(self) -> bool:
+        return self._safe_stopped
+
+    def release_safe_stop(self) -> None:
+        """After the operator's acknowledgement: release the output, produce the heartbeat again, NMT start the
+        drive and reset the fault the safe stop caused (on the command thread: the reset waits for the drive)."""
+        self._enqueue("rearm")
 
     def enable_drive(self) -> None:
         self._enqueue("enable")
@@ -178,7 +217,17 @@ class HardwareDeckPort:
 
     def _execute(self, name: str, value: float) -> None:
         drive = self.hw.drive
-        if name == "disable":
+        if name == "call":
+            self._calls.get_nowait()()
+        elif name == "rearm":
+            self.hw.safe_stop.release()
+            drive.start_master_heartbeat()
+            drive.nmt_start()
+            with self._lock:
+                self._safe_stopped = False
+            if drive.state in ("FAULT", "FAULT REACTION ACTIVE"):
+                drive.fault_reset()
+        elif name == "disable":
             self._direction = 0
             drive.disable()
         elif name == "hold":
@@ -192,15 +241,59 @@ class HardwareDeckPort:
                 drive.enable()
         elif name in ("rate", "lower"):
             rate = value if name == "rate" else -value
-            if name == "lower" and drive.state != "OPERATION ENABLED":
+            for attempt in (1, 2):  # a quick stop of another trip can cut into the enable: lowering tries again
+                if name != "lower" or drive.state == "OPERATION ENABLED":
+                    break
                 if drive.state == "QUICK STOP ACTIVE":
                     drive.disable()
-                drive.enable()
+                try:
+                    drive.enable()
+                except Exception:
+                    if attempt == 2:
+                        raise
+                    log.warning("enable for lowering interrupted: trying again")
             a = self._jack_angle if math.isfinite(self._jack_angle) else 0.0
             v = self.kin.jack_velocity_for_rate(a, rate)
             v = max(-drive.max_velocity_m_s, min(drive.max_velocity_m_s, v))
             self._direction = 1 if rate > 0 else -1 if rate < 0 else 0
             drive.set_velocity(v)
+
+    def fault_reset(self, timeout_s: float = 5.0) -> None:
+        """CiA 402 fault reset of the drive (the console's reset key), in order with the other commands; waits
+        for it (host s). Raises the drive's error when the drive stays in FAULT (its cause is still there)."""
+        done = threading.Event()
+        outcome: list[BaseException | None] = []
+
+        def call() -> None:
+            try:
+                self.hw.drive.fault_reset()
+                outcome.append(None)
+            except Exception as exc:  # noqa: BLE001 - handed back to the caller
+                outcome.append(exc)
+            finally:
+                done.set()
+
+        self._calls.put(call)
+        self._enqueue("call")
+        if not done.wait(timeout_s):
+            raise TimeoutError(f"the drive did not answer the fault reset within {timeout_s:.0f} s")
+        if outcome and outcome[0] is not None:
+            raise outcome[0]
+
+    @property
+    def cell_tare_n(self) -> tuple[float, float, float, float]:
+        """What the station subtracts from each cell (high front, high rear, low front, low rear), N."""
+        return self._tare  # type: ignore[return-value]
+
+    def set_cell_tare(self, tare_n: tuple[float, float, float, float]) -> None:
+        """After the indicator was zeroed on the empty deck its readings exclude the pads: subtract ``tare_n``
+        (N per cell, normally zeros) from now on instead of the configured pad tare."""
+        self._tare = tuple(float(x) for x in tare_n)  # type: ignore[assignment]
+
+    def drive_emcy(self) -> str | None:
+        """The drive's last EMCY error as text, None when it sent none."""
+        fn = getattr(self.hw.drive, "last_emcy", None)
+        return fn() if callable(fn) else None
 
     # --- readings -------------------------------------------------------------------------
     def read_angle_rad(self) -> float:
@@ -241,6 +334,10 @@ class HardwareDeckPort:
             )
         lc = self.hw.loadcells.health()
         msg = "; ".join(str(getattr(e, "user_message", e)) for e in lc.errors)
+        if not msg:  # what the error count is made of (the console explains its e<N>)
+            msg = ", ".join(
+                f"{k.replace('_', ' ')} {v}" for k, v in (lc.counters or {}).items() if v and k not in _NOT_ERRORS
+            )
         out["loadcells"] = DeviceHealth(
             "loadcells", bool(lc.ok), lc.last_frame_age_s, _loadcell_error_count(lc.counters), msg
         )

@@ -11,7 +11,7 @@ import importlib
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import can
 import canopen
@@ -45,6 +45,71 @@ def deck_geometry(config: StationConfig) -> DeckGeometry:
     return DeckGeometry(d.lever_arm_m, d.jack_base_x_m, d.jack_base_y_m, d.stroke_at_level_m)
 
 
+class SafeStopOutput(Protocol):
+    """A hardware output that stops the jacks without the CAN bus (the drive's STO input or a contactor in its
+    power feed; docs/hardware.md says what to wire). ``trip`` must be quick and must not raise for a mere
+    report; ``active`` is what was last commanded."""
+
+    name: str
+    wired: bool
+
+    @property
+    def active(self) -> bool: ...
+
+    def trip(self, reason: str) -> None: ...
+
+    def release(self) -> None: ...
+
+
+class NoSafeStopOutput:
+    """No safe-stop output is wired: a trip can only use the CAN channels (logged as such on every trip)."""
+
+    name = "none"
+    wired = False
+
+    def __init__(self) -> None:
+        self._active = False
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    def trip(self, reason: str) -> None:
+        self._active = True
+        logger.error("safe stop (%s): no hardware safe-stop output is wired; only CAN channels were used", reason)
+
+    def release(self) -> None:
+        self._active = False
+
+
+class SimSafeStopOutput:
+    """The simulated deck's safe-stop wire: the output drives the simulated drive's STO input."""
+
+    name = "sim STO"
+    wired = True
+
+    def __init__(self, deck: Any) -> None:
+        self._deck = deck
+        self._active = False
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    def trip(self, reason: str) -> None:
+        self._active = True
+        drive = self._deck.drive
+        if drive is not None:
+            drive.set_sto(True)
+        logger.warning("safe stop (%s): STO output of the simulated drive de-energised", reason)
+
+    def release(self) -> None:
+        self._active = False
+        drive = self._deck.drive
+        if drive is not None:
+            drive.set_sto(False)
+
+
 @dataclass
 class DeckHardware:
     """The four device drivers, the deck kinematics, the clock all stamps use, and the SimDeck (or None)."""
@@ -57,6 +122,7 @@ class DeckHardware:
     clock: Clock
     network: canopen.Network
     sim: Any = None  # sim.deck.SimDeck when simulated
+    safe_stop: SafeStopOutput = field(default_factory=NoSafeStopOutput)
     _serial: Any = field(default=None, repr=False)
     _closed: bool = field(default=False, repr=False)
 
@@ -197,6 +263,8 @@ def build_hardware(
             heartbeat_ms=config.drive.heartbeat_ms,
             heartbeat_timeout_s=hb_timeout_s,
             max_velocity_m_s=config.drive.max_velocity_m_s,
+            # the CiA 402 steps wait for the statusword in data time: give a fast simulation host time for it
+            state_timeout_s=max(0.5, 2 * SIM_HOST_FLOOR_S * scale) if deck is not None else 0.5,
             master_node_id=config.drive.master_node_id or None,
             master_heartbeat_ms=config.drive.heartbeat_ms,
             consumer_timeout_ms=config.drive.consumer_timeout_ms,
@@ -234,7 +302,10 @@ def build_hardware(
             time_scale=scale,
             min_host_timeout_s=SIM_HOST_FLOOR_S if deck is not None else 0.0,
         )
-        hw = DeckHardware(drive, incl, strip, loadcells, DeckKinematics(deck_geometry(config)), clock, network, deck)
+        safe_stop: SafeStopOutput = SimSafeStopOutput(deck) if deck is not None else NoSafeStopOutput()
+        hw = DeckHardware(
+            drive, incl, strip, loadcells, DeckKinematics(deck_geometry(config)), clock, network, deck, safe_stop
+        )
         hw._serial = port
         if configure:
             loadcells.start()  # first: the indicator streams from power-on, the reader must not fall behind

@@ -21,12 +21,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from model.inputs import control_characters
 from model.recording import GROUP_NAMES, AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
 from model.units import DEG
 
 from .daq import Daq, DeckState, RawSink, StampedSample
 from .errors import InputError, SafetyTrip, SequenceError, StationError
-from .ports import DeckPort, DeviceHealth, PadLoads
+from .ports import DeckPort, DeviceHealth, DriveState, PadLoads
 from .safety import (
     HARD_MAX_ANGLE_RAD,
     Reaction,
@@ -44,6 +45,7 @@ log = logging.getLogger(__name__)
 GROUP_LABELS = {"front": "front axle", "tractor_rear": "tractor rear group", "trailer": "trailer group"}
 TILT_GROUPS = ("tractor_rear", "trailer")  # the report tilts the rear groups; the front axle is weighed
 NOT_ASSESSED = "not assessed"
+G0_KG = 9.80665  # N per kg: events give loads in kg, the operator's unit
 # Trips after which the tilt samples so far are kept: the guard ended the tilt because the vehicle neared lift,
 # or because the high-side share jumped off its trend. Such a jump is either the body snapping over on soft
 # springs ahead of a lift (the vehicle showed what it does up to that angle) or the load sliding; either way
@@ -132,6 +134,87 @@ def _analyse(recording: Recording) -> Any:
     return analyse(recording)
 
 
+# vehicle details beside the id: the tractor's plate (the log's plate column), the trailer's, the unit numbers
+VEHICLE_KEYS = ("plate", "trailer_plate", "tractor_unit", "trailer_unit")
+
+# An analysis that ends NOT ASSESSED with one of these reasons stopped at the operator's entries: they go back to
+# the operator (model.analysis words its estimation failures so).
+ENTRY_PROBLEM_PREFIXES = ("the vehicle description is incomplete",)
+
+# The entry field (console field id) an estimation parameter comes from (model.estimate.EstimationError.parameter).
+ENTRY_FIELDS = {
+    "tyres": "tyre_front",
+    "spring1": "front_capacity",
+    "spring2": "rating_tractor_rear",
+    "spring3": "rating_trailer",
+    "S2": "spacing_tractor_rear",
+    "S3": "spacing_trailer",
+    "suspensions": "susp_tractor_rear",
+    "WS2": "tractor_size",
+}
+
+
+class EntriesRejected(InputError):  # noqa: N818 - an InputError, named for what happened
+    """An operator entry the analysis cannot use; ``field``: the entry it concerns (console field id) or None.
+    The inspection stays at (or returns to) the entries with every measurement kept."""
+
+    def __init__(self, message: str, field_id: str | None):
+        super().__init__(message, "correct the entry and submit again: the measurements are kept")
+        self.field = field_id
+
+
+def tilt_fit_text(g: Any) -> str:
+    """'; apparent CG 1.62 m +-0.03, fit rms 0.4%, rigid body ok' for a group's tilt (model.cg, the method the
+    analysis uses), or '' when it cannot be fitted yet. Tells the operator at once whether the tilt is usable."""
+    if g.tilt is None or len(g.tilt) < 10 or not g.axles:
+        return ": too few samples"
+    try:
+        from model.cg import analyse_tilt
+
+        t = g.tilt
+        res = analyse_tilt(
+            np.asarray(t.theta_deg) * DEG,
+            np.asarray(t.high_n),
+            np.asarray(t.low_n),
+            float(np.mean([a.track_m for a in g.axles])),
+            t_s=np.asarray(t.t_s),
+            direction=[d if d in ("up", "down") else "up" for d in t.direction],
+        )
+        b = res.best
+    except Exception as exc:  # noqa: BLE001 - a note for the operator; the analysis decides
+        return f": no CG fit ({getattr(exc, 'user_message', exc)})"
+    rigid = "rigid body ok" if b.rigid_body_ok else "rigid body NO (body rolled on its springs)"
+    return f": apparent CG {b.z_m:.2f} m +-{b.stderr_m:.2f}, rms {b.residual_rms * 100:.1f}% of load, {rigid}"
+
+
+def entries_problem(groups: Any, entries: OperatorEntries) -> EntriesRejected | None:
+    """The first problem model.estimate finds in ``entries`` for the weighed ``groups`` (None: none). The trailer
+    CG height is not known yet: a nominal one stands in, and only what comes from the entries is reported."""
+    from model.estimate import EstimationError, estimate_vehicle
+
+    try:
+        estimate_vehicle(groups, entries, ZS3_m=NOMINAL_ZS3_M)
+    except EstimationError as exc:
+        if exc.parameter in (None, "ZS3") or exc.user_message.startswith("the estimated vehicle is inconsistent"):
+            return None  # about the vehicle as a whole (or the stand-in height): the analysis judges it
+        if exc.parameter.startswith(("WAXL", "WU")) or "group was weighed" in exc.user_message:
+            return None  # the measurement, not the entries
+        fid = ENTRY_FIELDS.get(exc.parameter)
+        if exc.parameter == "tyres":
+            for g in ("front", "tractor_rear", "trailer"):
+                if exc.user_message.startswith(g.replace("_", " ")):
+                    fid = f"tyre_{g}"
+        if fid and fid.startswith("rating_") and "rating" not in exc.user_message:
+            fid = "susp_" + fid[len("rating_") :]
+        return EntriesRejected(exc.user_message, fid)
+    except Exception:  # noqa: BLE001 - the pre-check never blocks: the analysis gives the final word
+        log.exception("entries pre-check failed")
+    return None
+
+
+NOMINAL_ZS3_M = 1.8  # a loaded semitrailer's sprung-mass CG height, m: only for the entries pre-check
+
+
 @dataclass(frozen=True)
 class ActionView:
     name: str
@@ -194,6 +277,8 @@ class _Group:
     skipped_reason: str | None = None
     log_id: int | None = None
     ended_by: TripCause | None = None  # the trip that ended its kept tilt
+    # every tilt of the group (model.recording.GroupRecord.tilt_attempts): the one marked used is `tilt`
+    attempts: list[dict[str, Any]] = field(default_factory=list)
 
 
 _DIRECTIONS = {State.TILTING: "up", State.HOLDING: "hold", State.LOWERING: "down"}
@@ -226,8 +311,15 @@ class Inspection:
         clock: Callable[[], float] = time.monotonic,
         analyse: Callable[[Recording], Any] = _analyse,
         ticket_writer: Callable[[Recording, Any, Mapping[str, Any]], str | None] | None = None,
+        entries_check: Callable[[Any, OperatorEntries], EntriesRejected | None] | None = None,
     ):
+        """``entries_check(groups, entries)``: the pre-check of the operator's entries before the analysis
+        (default: ``entries_problem`` with the real analysis, none with a stand-in)."""
         self.port = port
+        self.start_checks: list[Callable[[], str | None]] = []  # more reasons not to start (calibration overdue)
+        self.entries_check = entries_check if entries_check is not None else (
+            entries_problem if analyse is _analyse else None
+        )
         self.config = checked_config(config or InspectionConfig(), port.limits.max_angle_rad)
         self.clock = clock
         self.log_store = log_store
@@ -250,6 +342,7 @@ class Inspection:
     # --- life cycle -----------------------------------------------------------------------
     def _reset_session(self) -> None:
         self.vehicle_id = ""
+        self.vehicle_details: dict[str, str] = {}
         self.vehicle_class = ""
         self.operator = ""
         self.inspection_id: int | None = None
@@ -291,8 +384,15 @@ class Inspection:
                 log.exception("watchdog tick failed")
 
     def tick(self) -> None:
-        """Slow checks that cannot wait for a sample: the data-age watchdogs and the drivers' health."""
-        self.monitor.check_watchdogs(self.daq.latest(), self.port.health())
+        """Slow checks that cannot wait for a sample: the data-age watchdogs and the drivers' health (a change of
+        a device's health is logged: every device fault leaves an event, whether it trips or not)."""
+        health = self.port.health()
+        self.monitor.check_watchdogs(self.daq.latest(), health)
+        seen = self.__dict__.setdefault("_health_seen", {})
+        for name, h in health.items():
+            if seen.get(name, True) != h.ok:
+                self._event("device", f"{name}: {h.message or 'not healthy'}" if not h.ok else f"{name}: healthy again")
+            seen[name] = h.ok
 
     @property
     def started_up(self) -> bool:
@@ -308,13 +408,26 @@ class Inspection:
         return self._groups[self._gi] if self._gi < len(self._groups) else None
 
     # --- operator actions ---------------------------------------------------------------------
-    def start(self, vehicle_id: str, vehicle_class: str, operator: str) -> None:
-        """Identify the vehicle and begin (plate, permit or any id; the class sets the threshold)."""
+    def start(
+        self, vehicle_id: str, vehicle_class: str, operator: str, *, vehicle: Mapping[str, str] | None = None
+    ) -> None:
+        """Identify the vehicle and begin (plate, permit or any id; the class sets the threshold). ``vehicle``:
+        the details the console captures (VEHICLE_KEYS: tractor plate, trailer plate, unit numbers), logged."""
+        details = {k: str(v).strip() for k, v in (vehicle or {}).items() if k in VEHICLE_KEYS and str(v).strip()}
+        for k, v in details.items():
+            if control_characters(v):
+                raise InputError(f"{k.replace('_', ' ')} holds control characters", "type letters and digits only")
         for name, v in (("vehicle id", vehicle_id), ("vehicle class", vehicle_class), ("operator", operator)):
             if not isinstance(v, str) or not v.strip():
                 raise InputError(f"{name} is empty", f"enter the {name} before starting")
+            bad = control_characters(v)
+            if bad:  # an escape sequence or a printer command would reach the ticket and the log
+                raise InputError(
+                    f"{name} holds control character(s) {', '.join(sorted(set(bad)))}", "type letters and digits only"
+                )
         with self._lock:
             self._pending_id = (vehicle_id.strip(), vehicle_class.strip(), operator.strip())
+            self._pending_vehicle = details
             self.seq.fire(Event.START, f"operator {operator.strip()}: start {vehicle_id.strip()}")
 
     def weigh(self) -> None:
@@ -353,6 +466,33 @@ class Inspection:
         """Software e-stop (the console key): quick stop and disable now, whatever the step."""
         self.monitor.estop(source, self.daq.latest().t_s)
 
+    def drive_fault_reason(self) -> str | None:
+        """None when a drive fault reset can be sent now, else why not (plain words)."""
+        if self.daq.latest().drive_state is not DriveState.FAULT:
+            return "the drive is not in fault"
+        if getattr(self.port, "fault_reset", None) is None:
+            return "this deck's drive cannot be reset from the station: reset it at the cabinet"
+        return None
+
+    def reset_drive_fault(self) -> None:
+        """CiA 402 fault reset of the jack drive (operator or supervisor, once the cause is gone), logged with the
+        drive's last EMCY code. The latched trip stays until it is acknowledged."""
+        why = self.drive_fault_reason()
+        if why is not None:
+            raise InputError(f"no drive fault reset: {why}")
+        emcy_fn = getattr(self.port, "drive_emcy", None)
+        emcy = (emcy_fn() if callable(emcy_fn) else None) or "no EMCY code received"
+        self._event("operator", f"drive fault reset requested ({emcy})")
+        try:
+            self.port.fault_reset()  # type: ignore[attr-defined]
+        except Exception as exc:  # noqa: BLE001 - the drive's own words go to the operator and the log
+            msg = getattr(exc, "user_message", None) or str(exc)
+            self._event("info", f"drive fault reset failed ({emcy}): {msg}")
+            raise InputError(
+                f"the drive stays in fault ({emcy}): {msg}", "remove the cause (see the drive's display), then reset"
+            ) from None
+        self._event("info", f"drive fault reset done ({emcy}): acknowledge the trip (F9)")
+
     def acknowledge_fault(self) -> None:
         with self._lock:
             trip = self.monitor.acknowledge(self.daq.latest())
@@ -361,9 +501,23 @@ class Inspection:
                 self.seq.fire(Event.ACKNOWLEDGE, f"operator acknowledged {trip.cause.value}")
             self.fault = None
 
+    def check_entries(self, entries: OperatorEntries) -> EntriesRejected | None:
+        """The entry problem the analysis would stop at (missing rating, unknown suspension, a spring that
+        cannot carry the measured load ...), checked against the weighed groups before anything is analysed."""
+        if self.entries_check is None or self._coverage_reasons():
+            return None  # not assessable whatever the entries say: the coverage decides
+        with self._lock:
+            groups = self.recording().groups
+        return self.entries_check(groups, entries)
+
     def submit_entries(self, entries: OperatorEntries) -> None:
         if not isinstance(entries, OperatorEntries):
             raise InputError("entries must be an OperatorEntries record")
+        if self.seq.state is State.ENTRIES:
+            problem = self.check_entries(entries)
+            if problem is not None:
+                self._event("info", f"entries refused before the analysis: {problem.user_message}")
+                raise problem
         with self._lock:
             self._pending_entries = entries
             self._operator(Event.SUBMIT_ENTRIES, "operator: entries submitted")
@@ -379,6 +533,10 @@ class Inspection:
                 error = exc
         with self._lock:
             self._take_result(result, error)
+            rejected = self._entries_rejected_by(result)
+            if rejected is not None:
+                self.seq.fire(Event.ENTRIES_REJECTED, rejected.user_message)
+                raise rejected
             self.seq.fire(Event.ANALYSED, f"verdict: {self.verdict}")
             summary = self.summary = self.result_summary()
             rec = self.recording()
@@ -394,7 +552,11 @@ class Inspection:
     def _operator(self, event: Event, cause: str) -> None:
         with self._lock:
             self._event("operator", cause)
-            self.seq.fire(event, cause)
+            try:
+                self.seq.fire(event, cause)
+            except SequenceError as exc:  # a refused action is part of the record (a weighing on faulted cells)
+                self._event("info", f"refused: {exc.user_message}")
+                raise
 
     # --- guards (named in station.sequencer.TRANSITIONS) ------------------------------------
     def _latest(self) -> DeckState:
@@ -406,8 +568,20 @@ class Inspection:
     def guard_may_start(self) -> str | None:
         if self.monitor.latched is not None:
             return "a safety fault is latched: acknowledge it first"
-        if not self._deck_level(self._latest()):
+        s = self._latest()
+        if not self._deck_level(s):
             return "the deck is not level"
+        # a vehicle still on the deck would be measured as the new one (its axles decoded as the new vehicle's)
+        if s.loads.total_n >= self.config.safety.min_on_scale_n / 2:
+            return (
+                f"the scale is occupied ({s.loads.total_n / 9.80665:.0f} kg): the last vehicle must drive off first"
+            )
+        if s.strip_closed:
+            return "the switch strip is occupied: the last vehicle must drive off first"
+        for check in self.start_checks:
+            why = check()
+            if why:
+                return why
         return None
 
     def guard_drive_ready(self) -> str | None:
@@ -436,7 +610,28 @@ class Inspection:
         fit = self._fit_reason()
         if fit:
             reasons.append(fit)
+        bad = self._window_fault_reason()
+        if bad:
+            reasons.append(bad)
         return "; ".join(reasons) or None
+
+    def _window_fault_reason(self) -> str | None:
+        """No load enters a weighing from a channel that is faulted, overloaded or noisy in its window, nor from
+        an indicator that has gone silent or reports errors (lost or corrupted frames)."""
+        sc = self.config.safety
+        age = self._latest().host_age_s("loads", self.clock())
+        if age > sc.heartbeat_timeout_host_s:
+            return f"no load-cell data for {age:.1f} s: check the indicator and its cable, then weigh again"
+        lc = self.port.health().get("loadcells")
+        if lc is not None and not lc.ok:
+            return f"the load cells report: {lc.message or 'not healthy'}; weigh again once they are healthy"
+        faults = self.daq.window_faults(sc.standstill_window_s)
+        if not faults:
+            return None
+        return (
+            f"load-cell readings faulted in the weighing window ({', '.join(faults)}): weigh again once every"
+            " channel reads clean, or skip the group"
+        )
 
     def guard_tilt_allowed(self) -> str | None:
         g = self.group
@@ -450,6 +645,9 @@ class Inspection:
         if fit:
             reasons.append(fit)
         reasons += self._interlocks(s)
+        bad = self._window_fault_reason()  # the tilt starts with a weighing (its zero-tilt reference)
+        if bad:
+            reasons.append(bad)
         return "; ".join(reasons) or None
 
     def _interlocks(self, s: DeckState) -> list[str]:
@@ -463,6 +661,7 @@ class Inspection:
             group_on_scale=on_scale,
             health=self.port.health(),
             now_host_s=self.clock(),
+            log_not_ready=self.daq.sink_not_ready(),
         )
 
     def guard_measured(self) -> str | None:
@@ -508,6 +707,7 @@ class Inspection:
         vid, vclass, op = self._pending_id
         self._reset_session()
         self.vehicle_id, self.vehicle_class, self.operator = vid, vclass, op
+        self.vehicle_details = dict(getattr(self, "_pending_vehicle", {}))
         self.started_at = datetime.now(UTC).isoformat(timespec="seconds")
         self._prev_total_n = self._latest().loads.total_n
         self._need_clear = self._prev_total_n >= self.config.safety.min_on_scale_n
@@ -520,6 +720,7 @@ class Inspection:
                     "operator": op,
                     "started_at": self.started_at,
                     "station": dict(self.config.station),
+                    **self.vehicle_details,
                 }
             )
 
@@ -553,7 +754,8 @@ class Inspection:
                 self.log_store.group_weighed(g.log_id, high, low, g.axles)
             except StationError as exc:
                 self._event("info", f"log: {exc.user_message}")
-        self._event("info", f"{GROUP_LABELS[g.name]} weighed: {high + low:.0f} N (high {high:.0f}, low {low:.0f})")
+        kg = (high + low) / G0_KG, high / G0_KG, low / G0_KG
+        self._event("info", f"{GROUP_LABELS[g.name]} weighed: {kg[0]:,.0f} kg (high {kg[1]:,.0f}, low {kg[2]:,.0f})")
 
     def action_begin_tilt(self, cause: str) -> None:
         g = self.group
@@ -564,6 +766,7 @@ class Inspection:
         g.ended_by = None
         self.monitor.arm_tilt(total, front)
         self._tilt_t = {"up": self._latest().t_s}
+        self._begin_attempt(g, self._tilt_t["up"])
         self.port.enable_drive()
         self.port.command_tilt_rate(self.config.tilt_rate_rad_s)
 
@@ -579,23 +782,81 @@ class Inspection:
         assert g is not None
         self._build_tilt(g, self._latest().t_s)
 
-    def _build_tilt(self, g: _Group, t_end: float) -> None:
+    def _begin_attempt(self, g: _Group, t_start: float) -> None:
+        n = len(g.attempts) + 1
+        for a in g.attempts:
+            if a["used"]:
+                a["used"], a["reason"] = False, f"replaced by the repeated tilt (attempt {n})"
+        g.attempts.append(
+            {"attempt": n, "t_start_s": t_start, "t_end_s": t_start, "ended_by": "", "used": False, "reason": ""}
+        )
+
+    def _end_attempt(self, g: _Group, t_end: float, used: bool, reason: str) -> None:
+        """Close the group's current tilt attempt and put every attempt on the record (what the verdict used)."""
+        if not g.attempts:
+            self._begin_attempt(g, self._tilt_t.get("up", t_end))
+        a = g.attempts[-1]
+        trip = self.fault.cause.value if self.fault is not None and "trip" in self._tilt_t else None
+        a.update(t_end_s=t_end, ended_by=f"trip: {trip}" if trip else "completed", used=used, reason=reason)
+        store = getattr(self.log_store, "tilt_attempts", None)
+        if store is not None and g.log_id is not None:
+            try:
+                store(g.log_id, [dict(x) for x in g.attempts])
+            except StationError as exc:
+                self._event("info", f"log: {exc.user_message}")
+
+    def _tilt_samples(self, g: _Group, t0: float, t1: float) -> TiltSamples:
+        """The tilt's samples as the log holds them (the same rows, angles and passes `station replay` reads), or,
+        with no sample log, from the acquisition buffer."""
+        logged = getattr(self.daq.sink, "logged_tilt", None)
+        if logged is not None and g.log_id is not None:
+            tilt: TiltSamples = logged(g.log_id, t0, t1)
+            return tilt
+        rows = self.daq.tilt_rows(t0, t1)
         tt = self._tilt_t
-        rows = self.daq.tilt_rows(tt["up"], t_end)
-        t_hold = tt.get("hold", tt.get("lower", tt.get("trip", t_end)))
-        t_low = tt.get("lower", tt.get("trip", t_end))
-        direction = tuple("up" if t < t_hold else "hold" if t < t_low else "down" for t in rows[:, 0])
-        g.tilt = TiltSamples(
+        t_hold = tt.get("hold", tt.get("lower", tt.get("trip", t1)))
+        t_low = tt.get("lower", tt.get("trip", t1))
+        return TiltSamples(
             t_s=tuple(float(x) for x in rows[:, 0]),
             theta_deg=tuple(float(x) / DEG for x in rows[:, 5]),
             high_front_n=tuple(float(x) for x in rows[:, 1]),
             high_rear_n=tuple(float(x) for x in rows[:, 2]),
             low_front_n=tuple(float(x) for x in rows[:, 3]),
             low_rear_n=tuple(float(x) for x in rows[:, 4]),
-            direction=direction,
+            direction=tuple("up" if t < t_hold else "hold" if t < t_low else "down" for t in rows[:, 0]),
         )
-        top = float(rows[:, 5].max()) / DEG if len(rows) else math.nan
-        self._event("info", f"{GROUP_LABELS[g.name]} tilted: {len(rows)} samples up to {top:.2f} deg")
+
+    def _build_tilt(self, g: _Group, t_end: float) -> None:
+        tt = self._tilt_t
+        faults = self.daq.load_faults_between(tt["up"], t_end)
+        if faults:  # no load enters a tilt analysis from a channel faulted, overloaded or noisy in its window
+            g.tilt = None
+            self._end_attempt(g, t_end, False, f"load-cell readings faulted during it ({', '.join(faults)})")
+            self._event(
+                "info",
+                f"{GROUP_LABELS[g.name]} tilt not kept: load-cell readings faulted during it ({', '.join(faults)});"
+                " repeat the tilt once every channel reads clean, or skip the group",
+            )
+            return
+        rows = self.daq.tilt_rows(tt["up"], t_end)
+        gap = _data_gap(rows[:, 0], tt["up"], t_end)
+        if gap is not None:  # a stream fell silent during it: the tilt is incomplete
+            g.tilt = None
+            self._end_attempt(g, t_end, False, gap)
+            self._event("info", f"{GROUP_LABELS[g.name]} tilt not kept: {gap}; repeat the tilt")
+            return
+        g.tilt = self._tilt_samples(g, tt["up"], t_end)
+        # the attempt ends at its last sample taken: the window the log's export selects holds exactly these
+        self._end_attempt(g, g.tilt.t_s[-1] if len(g.tilt) else t_end, True, "the tilt analysed")
+        top = max(g.tilt.theta_deg) if len(g.tilt) else math.nan
+        self._event("info", f"{GROUP_LABELS[g.name]} tilted: {len(g.tilt)} samples up to {top:.2f} deg")
+        # the quick CG fit runs off the acquisition thread: the samples keep flowing to the safety monitor
+        label, snapshot = GROUP_LABELS[g.name], _Group(g.name, g.axles, tilt=g.tilt)
+        threading.Thread(
+            target=lambda: self._event("info", f"{label} tilt fit{tilt_fit_text(snapshot)}"),
+            name="tilt-fit",
+            daemon=True,
+        ).start()
 
     def _advance(self) -> None:
         self._gi += 1
@@ -672,6 +933,24 @@ class Inspection:
             self.not_assessed = reasons
             self.verdict = NOT_ASSESSED
 
+    def _entries_rejected_by(self, result: Any) -> EntriesRejected | None:
+        """An analysis that stopped at the entries (not at the vehicle or the data) sends them back."""
+        if result is None or self.result is None or self.verdict != NOT_ASSESSED:
+            return None
+        get = result.get if isinstance(result, Mapping) else lambda k: getattr(result, k, None)
+        reason = str(get("reason") or "")
+        if not reason.startswith(ENTRY_PROBLEM_PREFIXES):
+            return None
+        return EntriesRejected(reason, None)
+
+    def action_entries_rejected(self, cause: str) -> None:
+        self._event("info", f"back to the entries (measurements kept): {cause}")
+        self.entries = None
+        self.result = None
+        self.not_assessed = []
+        self.verdict_notes = []
+        self.verdict = None
+
     def _take_result(self, result: Any, error: BaseException | None) -> None:
         if self.not_assessed:
             return
@@ -731,10 +1010,15 @@ class Inspection:
                 self.log_store.close(self.inspection_id, rec, {"outcome": outcome, **summary})
             except StationError as exc:
                 self._event("info", f"log: {exc.user_message}")
+            except Exception as exc:  # noqa: BLE001 - a failing database (locked, full) must not undo the abort
+                log.error("inspection %s not closed in the log: %s", self.inspection_id, exc)
+                self._event("info", f"log: the inspection could not be closed in the log: {str(exc).splitlines()[0]}")
 
     # --- results --------------------------------------------------------------------------------
     def _coverage_reasons(self) -> list[str]:
         reasons = []
+        if self.daq.log_error:  # raw samples are stored before computing: a verdict the log cannot show is none
+            reasons.append(f"the raw-sample log failed: {self.daq.log_error}")
         for g in self._groups:
             if g.skipped_reason:
                 reasons.append(f"{GROUP_LABELS[g.name]} not measured: {g.skipped_reason}")
@@ -760,6 +1044,7 @@ class Inspection:
                 zero_low_n=g.zero_low_n if g.zero_low_n is not None else math.nan,
                 tilt=g.tilt,
                 skipped_reason=g.skipped_reason,
+                tilt_attempts=tuple(dict(a) for a in g.attempts),
             )
             for g in self._groups
             if g.zero_high_n is not None or g.skipped_reason
@@ -772,6 +1057,7 @@ class Inspection:
                 "operator": self.operator,
                 "vehicle_id": self.vehicle_id,
                 "vehicle_class": self.vehicle_class,
+                **self.vehicle_details,
             },
             groups=groups,
             entries=self.entries or OperatorEntries(),
@@ -836,13 +1122,13 @@ class Inspection:
                 if total < sc.min_on_scale_n / 2 or abs(total - prev) > self.config.change_frac * max(prev, 1.0):
                     self._need_clear = False
             elif total >= sc.min_on_scale_n:
-                self.seq.try_fire(Event.ON_SCALE, f"scale load {total:.0f} N")
+                self.seq.try_fire(Event.ON_SCALE, f"scale load {total / G0_KG:,.0f} kg")
             return
         if state not in (State.SETTLING, State.READY):
             return
         if total < sc.min_on_scale_n / 2:
             self._standstill = False
-            self.seq.try_fire(Event.OFF_SCALE, f"scale load {total:.0f} N")
+            self.seq.try_fire(Event.OFF_SCALE, f"scale load {total / G0_KG:,.0f} kg")
             return
         rows = self.daq.load_window(sc.standstill_window_s)
         totals = rows[:, 1:5].sum(axis=1) if len(rows) else np.zeros(0)
@@ -850,13 +1136,19 @@ class Inspection:
         span = float(rows[-1, 0] - rows[0, 0]) if len(rows) > 1 else 0.0
         full = span >= 0.9 * sc.standstill_window_s
         k = self.config.motion_std_factor
+        # the high-side share too: a load that shifts sideways keeps the total and the front share
+        highs = (rows[:, 1] + rows[:, 2]) / np.where(totals > 0, totals, np.nan) if len(rows) else np.zeros(0)
         if state is State.SETTLING:
             still = is_standstill(totals, sc.standstill_max_std_n, 20, fronts, sc.standstill_max_share_std)
+            still = still and is_standstill(totals, sc.standstill_max_std_n, 20, highs, sc.standstill_max_share_std)
             if full and not s.load_motion and still:
                 self._standstill = True
-                self.seq.try_fire(Event.STANDSTILL, f"scale total std {float(np.std(totals)):.0f} N over {span:.1f} s")
-        elif s.load_motion or not is_standstill(
-            totals, sc.standstill_max_std_n * k, 20, fronts, sc.standstill_max_share_std * k
+                std_kg = float(np.std(totals)) / G0_KG
+                self.seq.try_fire(Event.STANDSTILL, f"scale total std {std_kg:.1f} kg over {span:.1f} s")
+        elif (
+            s.load_motion
+            or not is_standstill(totals, sc.standstill_max_std_n * k, 20, fronts, sc.standstill_max_share_std * k)
+            or not is_standstill(totals, sc.standstill_max_std_n * k, 20, highs, sc.standstill_max_share_std * k)
         ):
             self._standstill = False
             self.seq.try_fire(Event.MOTION, "scale load varies: the vehicle moves")
@@ -954,6 +1246,12 @@ class Inspection:
                 if ev is Event.ACKNOWLEDGE and fault is not None:
                     why = None
                 actions.append(ActionView(name, why is None, why or ""))
+            reset_why = (
+                self.drive_fault_reason()
+                if s.drive_state is DriveState.FAULT
+                else "not possible while the drive is not in fault"
+            )
+            actions.append(ActionView("reset_drive_fault", reset_why is None, reset_why or ""))
             groups = tuple(
                 GroupView(
                     gg.name,
@@ -995,6 +1293,20 @@ class Inspection:
                 ticket_path=self.ticket_path,
                 lost_samples=self.daq.lost_samples,
             )
+
+
+TILT_GAP_S = 0.25  # station s without a load row that has an angle: a silent load-cell or inclinometer stream
+
+
+def _data_gap(t_s: np.ndarray, t0_s: float, t1_s: float) -> str | None:
+    """Why the tilt rows (station times, s) do not cover [t0_s, t1_s] without a gap, or None when they do."""
+    if len(t_s) == 0:
+        return "no samples"
+    edges = np.concatenate(([t0_s], t_s, [t1_s]))
+    worst = float(np.max(np.diff(edges)))
+    if worst > TILT_GAP_S:
+        return f"{worst:.2f} s without load-cell or inclinometer data"
+    return None
 
 
 def _plain(obj: Any) -> Any:
@@ -1043,6 +1355,20 @@ class LogSampleSink:
         self.host_clock = host_clock
         self._angle_rad = 0.0
         self._seq = 0
+        # what was put to the log for the current inspection, group id -> rows, so the station analyses the very
+        # samples the log holds (t_s, theta_deg, four loads, direction)
+        self._logged: dict[int, list[tuple[float, float, float, float, float, float, str]]] = {}
+        self._logged_inspection: int | None = None
+        self._logged_lock = threading.Lock()
+
+    def not_ready(self) -> str | None:
+        """Why the log could not take a tilt's samples now (a failed writer, no write access, no room), or None."""
+        from .log_guard import log_not_ready
+
+        if self.writer.error is not None:
+            return f"the raw-sample log failed: {self.writer.error}"
+        engine = getattr(self.writer, "engine", None)
+        return None if engine is None else log_not_ready(engine)
 
     def write(self, sample: StampedSample) -> None:
         from .log.writer import Sample
@@ -1057,31 +1383,60 @@ class LogSampleSink:
             return
         ld = raw.loads
         self._seq += 1
-        self.writer.put(
-            Sample(
-                ctx[0],
-                ctx[1],
-                self._seq,
-                sample.t_s,
-                self.host_clock(),
-                self._angle_rad / DEG,
-                ld.high_front_n,
-                ld.high_rear_n,
-                ld.low_front_n,
-                ld.low_rear_n,
-                ctx[2],
+        row = Sample(
+            ctx[0],
+            ctx[1],
+            self._seq,
+            sample.t_s,
+            self.host_clock(),
+            self._angle_rad / DEG,
+            ld.high_front_n,
+            ld.high_rear_n,
+            ld.low_front_n,
+            ld.low_rear_n,
+            ctx[2],
+        )
+        self.writer.put(row)
+        with self._logged_lock:
+            if self._logged_inspection != ctx[0]:
+                self._logged, self._logged_inspection = {}, ctx[0]
+            self._logged.setdefault(ctx[1], []).append(
+                (row.t_s, row.theta_deg, row.high_front_n, row.high_rear_n, row.low_front_n, row.low_rear_n, ctx[2])
             )
+
+    def logged_tilt(self, group_id: int, t0_s: float, t1_s: float) -> TiltSamples:
+        """The tilt samples of a group put to the log between t0_s and t1_s (device time, inclusive), selected as
+        the log's export selects them (station.log.repository: direction up, hold or down)."""
+        with self._logged_lock:
+            rows = [
+                r
+                for r in self._logged.get(group_id, ())
+                if t0_s <= r[0] <= t1_s and r[6] in ("up", "hold", "down")
+            ]
+        cols = list(zip(*rows, strict=True)) if rows else [()] * 7
+        return TiltSamples(
+            t_s=tuple(cols[0]),
+            theta_deg=tuple(cols[1]),
+            high_front_n=tuple(cols[2]),
+            high_rear_n=tuple(cols[3]),
+            low_front_n=tuple(cols[4]),
+            low_rear_n=tuple(cols[5]),
+            direction=tuple(cols[6]),
         )
 
 
 class RepositoryLog:
     """InspectionLog over station.log.repository.LogRepository, plus the ticket via station.ticket."""
 
+    event_lock_retry_s = 30.0  # host s an event waits for a database another process holds locked
+
     def __init__(self, repo: Any, station_id: str, ticket_dir: str | None = None, software_version: str = ""):
         self.repo = repo
         self.station_id = station_id
         self.ticket_dir = ticket_dir
         self.software_version = software_version
+        # location, time zone, calibration: what the ticket carries beyond the inspection (tui.session sets it)
+        self.ticket_extras: Callable[[], Mapping[str, Any]] | None = None
         # events are written by a thread of their own: a transition on the acquisition thread never waits for
         # the database
         self._events: queue.Queue[tuple[int, float, str, str] | None] = queue.Queue()
@@ -1094,7 +1449,7 @@ class RepositoryLog:
             try:
                 if item is None:
                     return
-                self._event_now(*item)
+                self._event_now_retrying(*item)
             except Exception:  # noqa: BLE001 - an event that cannot be logged must not stop the others
                 log.exception("event not logged")
             finally:
@@ -1109,26 +1464,49 @@ class RepositoryLog:
         self._worker.join(5.0)
 
     def recover_open(self) -> list[int]:
-        """Close inspections left open by a crash as ABORTED (their raw samples stay); returns their ids."""
+        """Close inspections left open by a crash as ABORTED and seal them, with a record of what was measured
+        (their raw samples stay); returns their ids."""
+        from . import ticket as tk
+
         ids = list(self.repo.open_inspections())
         for i in ids:
             self.repo.add_event(i, "recovery", "station restarted with this inspection open", severity="warning")
-            self.repo.close_inspection(i, "ABORTED", "the station stopped during the inspection (restart)")
+            tk.close_with_record(self.repo, i, "ABORTED", "the station stopped during the inspection (restart)")
         return ids
 
     def begin(self, meta: Mapping[str, Any]) -> int:
-        return int(
+        iid = int(
             self.repo.create_inspection(
                 self.station_id,
                 operator=meta["operator"],
                 vehicle_id=meta["vehicle_id"],
+                plate=meta.get("plate") or None,
                 vehicle_class=meta["vehicle_class"],
                 station_snapshot=meta.get("station"),
             )
         )
+        vehicle = {k: meta[k] for k in VEHICLE_KEYS if meta.get(k)}
+        if vehicle:  # the trailer plate and unit numbers (searched by `review list --plate` too)
+            self.repo.set_entries(iid, OperatorEntries(), vehicle=vehicle)
+        return iid
 
     def event(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
         self._events.put((inspection_id, t_s, kind, text))
+
+    def _event_now_retrying(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
+        """A database another process holds locked is retried for a bounded time (``event_lock_retry_s``: the
+        events have a thread of their own, they may wait longer than the samples)."""
+        from .log.writer import LOCK_RETRY_PAUSE_S, is_locked
+
+        give_up = time.monotonic() + self.event_lock_retry_s
+        while True:
+            try:
+                self._event_now(inspection_id, t_s, kind, text)
+                return
+            except Exception as exc:  # noqa: BLE001 - only a lock is worth waiting for
+                if not is_locked(str(exc)) or time.monotonic() >= give_up:
+                    raise
+                time.sleep(LOCK_RETRY_PAUSE_S)
 
     def _event_now(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
         sev = "warning" if kind == "trip" else "info"
@@ -1149,16 +1527,22 @@ class RepositoryLog:
     def group_skipped(self, group_id: int, reason: str) -> None:
         self.repo.skip_group(group_id, reason)
 
+    def tilt_attempts(self, group_id: int, attempts: list[dict[str, Any]]) -> None:
+        self.repo.set_tilt_attempts(group_id, attempts)
+
     def close(self, inspection_id: int, recording: Recording | None, summary: Mapping[str, Any]) -> None:
         self.flush()
         detail = self.repo.get_inspection(inspection_id)
-        if detail.summary.closed_at is not None:
+        if detail.summary.closed_at is not None and detail.summary.seal_hash is not None:
             return  # the ticket closed and sealed it
+        from . import ticket as tk
+
+        # every outcome is sealed, with a ticket (not printed) recording what was measured
         if summary.get("outcome") == "aborted":
-            self.repo.close_inspection(inspection_id, "ABORTED", summary.get("reason") or "aborted")
+            tk.close_with_record(self.repo, inspection_id, "ABORTED", summary.get("reason") or "aborted")
         else:
             reason = "; ".join(summary.get("not_assessed") or []) or "no verdict"
-            self.repo.close_inspection(inspection_id, "NOT_ASSESSED", reason)
+            tk.close_with_record(self.repo, inspection_id, "NOT_ASSESSED", reason)
 
     def ticket_writer(self, recording: Recording, result: Any, summary: Mapping[str, Any]) -> str | None:
         """Store entries, strip events and result; close, seal and print the ticket to ``ticket_dir``."""
@@ -1176,7 +1560,7 @@ class RepositoryLog:
                 software_version=self.software_version,
                 config_hash=str(summary.get("config_hash", "")),
             )
-        data = ticket_data(recording, summary)
+        data = ticket_data(recording, summary, self.ticket_extras() if self.ticket_extras is not None else None)
         backend = tk.FileBackend(self.ticket_dir) if self.ticket_dir else None
         issued = tk.issue_ticket(self.repo, iid, data, backend)
         if issued.printing is None:
@@ -1187,9 +1571,40 @@ class RepositoryLog:
         return next((p for p in outcome.paths if p.endswith(".txt")), outcome.paths[0] if outcome.paths else None)
 
 
-def ticket_data(recording: Recording, summary: Mapping[str, Any]) -> Any:
-    """station.ticket.TicketData from the summary (analysis fields looked up by name, never invented)."""
+def _local_time(zone: str) -> datetime:
+    """Now in the station's zone (IANA name; '' or unknown: the host's zone), aware."""
+    now = datetime.now(UTC)
+    if zone:
+        try:
+            from zoneinfo import ZoneInfo
+
+            return now.astimezone(ZoneInfo(zone))
+        except Exception:  # noqa: BLE001 - a bad zone name prints the host's local time, still with its zone
+            log.warning("unknown time zone %r: the ticket uses the host's zone", zone)
+    return now.astimezone()
+
+
+def _per_group(values: Mapping[str, Any], fmt: Callable[[str, Any], str] = lambda g, v: f"{v}") -> str | None:
+    short = {"front": "front", "tractor_rear": "tractor rear", "trailer": "trailer"}
+    parts = [f"{short.get(g, g)} {fmt(g, v)}" for g, v in values.items() if v not in (None, "")]
+    return ", ".join(parts) or None
+
+
+def ticket_data(recording: Recording, summary: Mapping[str, Any], extras: Mapping[str, Any] | None = None) -> Any:
+    """station.ticket.TicketData from the summary (analysis fields looked up by name, never invented);
+    ``extras``: location, timezone, last_calibration (tui.session.ticket_extras)."""
     from . import ticket as tk
+
+    ex = dict(extras or {})
+    ins = recording.inspection
+    e = recording.entries
+    susp: dict[str, str] = dict(e.suspensions)
+    for g in e.leaf_springs:
+        susp.setdefault(g, "leaf springs (dimensions entered)")
+    for g, r in e.axle_rating_kg.items():
+        if g in susp:
+            susp[g] = f"{susp[g]} @ {r:.0f} kg/axle"
+    units = _per_group({k: ins.get(k) for k in ("tractor_unit", "trailer_unit")}, lambda g, v: str(v))
 
     a = summary.get("analysis") or {}
     a = a if isinstance(a, Mapping) else {}
@@ -1218,7 +1633,7 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any]) -> Any:
     return tk.TicketData(
         station_id=str(recording.station.get("id", "")),
         station_name=str(recording.station.get("name", "")),
-        time=datetime.now(UTC),
+        time=_local_time(str(ex.get("timezone") or "")) if extras is not None else datetime.now(UTC),
         operator=str(recording.inspection.get("operator", "")),
         vehicle_id=str(recording.inspection.get("vehicle_id", "")),
         vehicle_class=str(recording.inspection.get("vehicle_class", "general")),
@@ -1234,6 +1649,14 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any]) -> Any:
         cg=cg,
         would_pass_cg_m=wp.get("zs3_max_m"),
         would_pass_lower_by_m=wp.get("lower_load_by_m"),
+        plate=ins.get("plate") or None,
+        trailer_plate=ins.get("trailer_plate") or None,
+        units=units.replace("_unit", "") if units else None,
+        location=str(ex.get("location") or "") or None,
+        tyres=_per_group(dict(e.tyres)),
+        suspensions=_per_group(susp),
+        software_version=str(recording.station.get("software_version") or "") or None,
+        last_calibration=ex.get("last_calibration"),
     )
 
 
@@ -1271,8 +1694,10 @@ def run_auto(
     vehicle_class: str,
     operator: str = "auto",
     step_timeout_s: float = 120.0,
+    repeat_tilts: Mapping[str, int] | None = None,
 ) -> dict[str, Any]:
     """The whole inspection with the simulation driving the vehicle and ``entries`` typed in; the summary.
+    ``repeat_tilts``: group name -> how many times the operator repeats its tilt after a kept one.
 
     A safety trip during a tilt is acknowledged once the deck is safe; a group whose tilt it ended is kept
     when the guard ended it near lift, otherwise the group is skipped with the trip as the reason.
@@ -1316,8 +1741,17 @@ def run_auto(
                 if g.tilt is None:
                     insp.skip_group(f"tilt stopped by the safety monitor: {reason}")
                     continue
+            for _ in range((repeat_tilts or {}).get(g.name, 0)):
+                if insp.state is not State.TILTED:
+                    break
+                _retry(insp.repeat_tilt, step_timeout_s)
+                wait_for(lambda: insp.state in (State.TILTED, State.TRIPPED), step_timeout_s, "the repeated tilt")
         else:
-            _retry(insp.weigh, step_timeout_s)
+            try:
+                _retry(insp.weigh, step_timeout_s)
+            except SequenceError as exc:  # e.g. a channel that never reads clean: the group is not assessed
+                insp.skip_group(f"not weighed: {exc.user_message}")
+                continue
         insp.next_group()
     insp.submit_entries(entries)
     return insp.result_summary()

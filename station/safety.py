@@ -41,6 +41,7 @@ class TripCause(enum.Enum):
     ANGLE_DISAGREE = "inclinometer and jack angle disagree"
     DRIVE_FAULT = "drive fault"
     SENSOR_FAULT = "sensor fault"
+    LOG_FAILURE = "the log cannot take samples"
 
 
 class Reaction(enum.Enum):
@@ -64,7 +65,13 @@ REACTIONS: dict[TripCause, Reaction] = {
     TripCause.ANGLE_DISAGREE: Reaction.HOLD,
     TripCause.DRIVE_FAULT: Reaction.DISABLE,
     TripCause.SENSOR_FAULT: Reaction.LOWER,
+    TripCause.LOG_FAILURE: Reaction.LOWER,
 }
+
+SHIFT_LOOKBACK = 5  # load samples (50 ms): the cargo-shift jump check before the share trend is established
+
+# Causes after which the drive cannot be trusted to receive a quick stop: every other channel is used too.
+SAFE_STOP_ON = frozenset({TripCause.HEARTBEAT_DRIVE})
 
 # Operator-facing advice per cause (what to do before acknowledging).
 ADVICE: dict[TripCause, str] = {
@@ -78,8 +85,12 @@ ADVICE: dict[TripCause, str] = {
     TripCause.HEARTBEAT_DRIVE: "the drive stopped answering: check its power and CAN cable, then acknowledge",
     TripCause.HEARTBEAT_SENSOR: "a sensor stopped answering: check its cable, then acknowledge",
     TripCause.ANGLE_DISAGREE: "the deck is held: check the inclinometer mounting and the jacks, then acknowledge",
-    TripCause.DRIVE_FAULT: "reset the drive fault at the cabinet, then acknowledge",
+    TripCause.DRIVE_FAULT: "remove the cause, reset the drive (console F11 or at the cabinet), then acknowledge",
     TripCause.SENSOR_FAULT: "the deck is lowering; check the load cells, then acknowledge",
+    TripCause.LOG_FAILURE: (
+        "the deck is lowering and no verdict is given: free disk space or release the database, then restart"
+        " the station"
+    ),
 }
 
 
@@ -113,14 +124,18 @@ class SafetyConfig:
     trend_margin_rad: float = 0.5 * DEG  # trip when the trend reaches min_high_share within this
     trend_min_points: int = 50
     trend_min_span_rad: float = 0.75 * DEG
-    creep_total_frac: float = 0.04  # relative change of the (cos-corrected) scale total
-    creep_front_share: float = 0.05  # change of the front-cell share (longitudinal centroid)
+    creep_total_frac: float = 0.02  # relative change of the (cos-corrected) scale total
+    creep_front_share: float = 0.01  # change of the front-cell share (longitudinal centroid): 0.08 m on 8 m
     cargo_shift_share: float = 0.03  # jump of H/(H+L) off its linear trend
     heartbeat_timeout_host_s: float = 0.5  # host seconds without data from a stream
     # devices whose own heartbeat verdict trips (CANopen heartbeat); the load cells are watched by data age
     # and their channel faults arrive with the samples
     heartbeat_devices: tuple[str, ...] = ("drive", "inclinometer")
     angle_disagree_rad: float = 0.4 * DEG
+    # an inclinometer sample that moves this much more than the jacks moved the deck since the previous one: a
+    # step of the sensor (a slipping mount, a glitch) too small for the driver's jump check and the disagreement
+    angle_step_rad: float = 0.05 * DEG
+    angle_period_s: float = 0.01  # the inclinometer's TPDO period, s (its counter counts these)
     fresh_s: float = 0.1  # angle and jack readings compared only when this close in time
     estop_input: str = "estop"  # name of the digital input wired to the hard e-stop
     lower_rate_rad_s: float = 0.25 * DEG
@@ -165,6 +180,8 @@ def guard_estop(state: DeckState, cfg: SafetyConfig) -> Trip | None:
 
 
 def guard_angle_limit(state: DeckState, cfg: SafetyConfig) -> Trip | None:
+    if state.velocity_rad_s < 0:
+        return None  # already on the way down (lowering after a trip or in recovery): nothing to stop
     for name, a in (("inclinometer", state.angle_rad), ("jack", state.jack_angle_rad)):
         if math.isfinite(a) and a > cfg.max_angle_rad:
             return Trip(
@@ -181,15 +198,29 @@ def guard_upper_limit(state: DeckState, cfg: SafetyConfig) -> Trip | None:
     return None
 
 
+def guard_log(state: DeckState, cfg: SafetyConfig) -> Trip | None:
+    """Raw samples are stored before anything is computed from them: a log that cannot take them stops it all."""
+    if state.log_error:
+        return Trip(TripCause.LOG_FAILURE, state.log_error, state.t_s)
+    return None
+
+
 def guard_drive_fault(state: DeckState, cfg: SafetyConfig) -> Trip | None:
     if state.drive_state is DriveState.FAULT:
         return Trip(TripCause.DRIVE_FAULT, "the jack drive reports a fault", state.t_s)
     return None
 
 
+def hard_load_faults(faults: Sequence[str]) -> list[str]:
+    """The load-cell faults that make a reading meaningless (channel fault, overload); a noisy channel's readings
+    still mean something: it keeps them out of a weighing or a tilt (station.inspection), it does not trip."""
+    return [f for f in faults if not f.startswith("noisy")]
+
+
 def guard_sensor_fault(state: DeckState, cfg: SafetyConfig) -> Trip | None:
-    if state.load_faults:
-        return Trip(TripCause.SENSOR_FAULT, "load cells: " + ", ".join(state.load_faults), state.t_s)
+    hard = hard_load_faults(state.load_faults)
+    if hard:
+        return Trip(TripCause.SENSOR_FAULT, "load cells: " + ", ".join(hard), state.t_s)
     return None
 
 
@@ -221,6 +252,24 @@ def guard_heartbeats(
         if name in cfg.heartbeat_devices and not h.ok:
             cause = TripCause.HEARTBEAT_DRIVE if name == "drive" else TripCause.HEARTBEAT_SENSOR
             return Trip(cause, f"{name}: {h.message or 'not healthy'}", state.t_s)
+    return None
+
+
+def guard_angle_step(
+    prev_rad: float, angle_rad: float, dt_s: float, velocity_rad_s: float, cfg: SafetyConfig, t_s: float = math.nan
+) -> Trip | None:
+    """The inclinometer moved ``angle_rad - prev_rad`` in ``dt_s`` (s) while the jacks moved the deck at
+    ``velocity_rad_s``: a residual above ``angle_step_rad`` is a step of the sensor, not of the deck."""
+    if not (math.isfinite(prev_rad) and math.isfinite(angle_rad) and math.isfinite(dt_s) and dt_s >= 0):
+        return None
+    residual = (angle_rad - prev_rad) - velocity_rad_s * dt_s
+    if abs(residual) > cfg.angle_step_rad:
+        return Trip(
+            TripCause.ANGLE_DISAGREE,
+            f"the inclinometer stepped by {residual / DEG:+.3f} deg in {dt_s * 1000:.0f} ms beyond what the jacks "
+            f"moved ({velocity_rad_s * dt_s / DEG:+.3f} deg)",
+            t_s,
+        )
     return None
 
 
@@ -290,6 +339,7 @@ ALWAYS_GUARDS: tuple[Callable[[DeckState, SafetyConfig], Trip | None], ...] = (
     guard_drive_fault,
     guard_angle_limit,
     guard_upper_limit,
+    guard_log,
 )
 # Guards that apply while a group is tilted (tilt, hold, lower).
 TILT_STATE_GUARDS: tuple[Callable[[DeckState, SafetyConfig], Trip | None], ...] = (
@@ -306,9 +356,13 @@ def tilt_interlocks(
     group_on_scale: bool,
     health: Mapping[str, DeviceHealth],
     now_host_s: float,
+    log_not_ready: str | None = None,
 ) -> list[str]:
-    """Reasons (plain words) why a tilt may not start now; empty when it may."""
+    """Reasons (plain words) why a tilt may not start now; empty when it may. ``log_not_ready``: why the
+    raw-sample log could not take the tilt's samples (no write access, too little space)."""
     reasons: list[str] = []
+    if log_not_ready:
+        reasons.append(log_not_ready)
     if not is_level(state.angle_rad, cfg.level_tol_rad):
         reasons.append("the deck is not level")
     if not group_on_scale:
@@ -336,6 +390,7 @@ class _TiltWatch:
     ref_front_share: float
     angles: list[float] = field(default_factory=list)
     shares: list[float] = field(default_factory=list)
+    prev_angle: tuple[int | None, float, float] | None = None  # (counter, station time s, angle rad)
 
 
 class SafetyMonitor:
@@ -361,6 +416,7 @@ class SafetyMonitor:
         self._tilt: _TiltWatch | None = None
         self._watchdogs = False
         self.trips: list[Trip] = []
+        self.safe_stopped = False  # the drive was safe-stopped: released at the operator's acknowledgement
 
     @property
     def latched(self) -> Trip | None:
@@ -398,16 +454,25 @@ class SafetyMonitor:
         self._react(trip)
 
     def _watch_now(self, state: DeckState) -> bool:
-        """Watchdogs trip while a tilt is armed or the deck is off level; otherwise a silent device only blocks
-        the tilt (tilt_interlocks), because nothing moves that it would have to stop."""
-        return self._watchdogs and (self._tilt is not None or not is_level(state.angle_rad, self.cfg.level_tol_rad))
+        """Watchdogs trip while a tilt is armed, the deck is off level or the drive is enabled; otherwise a silent
+        device only blocks the tilt (tilt_interlocks), because nothing moves that it would have to stop."""
+        return self._watchdogs and (
+            self._tilt is not None
+            or not is_level(state.angle_rad, self.cfg.level_tol_rad)
+            or state.drive_state is DriveState.ENABLED  # an enabled drive can move the deck: it must answer
+        )
 
     def check_watchdogs(self, state: DeckState, health: Mapping[str, DeviceHealth] | None = None) -> None:
         """Called by a slow ticker too: a device that falls silent sends no sample to trigger on."""
         if not self._watch_now(state):
             return
         with self._lock:
-            if self._latched is not None and self._latched.cause in (TripCause.HEARTBEAT_DRIVE, TripCause.ESTOP):
+            # already disabled with the drive's own word (a fault) or stopped by every channel: no escalation
+            if self._latched is not None and self._latched.cause in (
+                TripCause.HEARTBEAT_DRIVE,
+                TripCause.ESTOP,
+                TripCause.DRIVE_FAULT,
+            ):
                 return
             trip = guard_heartbeats(state, self.cfg, self.clock(), health)
             if trip is None:
@@ -438,13 +503,25 @@ class SafetyMonitor:
             if trip is None:
                 raise SequenceError("there is no fault to acknowledge")
             still = None
-            for g in (guard_estop, guard_drive_fault, guard_sensor_fault):
+            for g in (guard_estop, guard_drive_fault, guard_sensor_fault, guard_log):
                 still = still or g(state, self.cfg)
             if self._watchdogs:
                 still = still or guard_heartbeats(state, self.cfg, self.clock(), None)
+            release = getattr(self.port, "release_safe_stop", None)
+            held = still is not None or bool(getattr(self.port, "safe_stopped", False))
+            if self.safe_stopped and release is not None and held:
+                # the safe stop is released first (output, heartbeat, NMT start, fault reset); the trip clears on
+                # an acknowledgement once the drive answers again
+                release()
+                raise SafetyTrip(
+                    "cannot acknowledge yet: the drive is being restarted after its safe stop; acknowledge again"
+                    " once it reports" + (f" ({still.cause.value})" if still is not None else ""),
+                    trip,
+                )
             if still is not None:
                 raise SafetyTrip(f"cannot acknowledge: {still.message()}", still)
             self._latched = None
+            self.safe_stopped = False
             return trip
 
     # --- internals ------------------------------------------------------------------------
@@ -465,6 +542,8 @@ class SafetyMonitor:
             trip = g(state, cfg)
             if trip is not None:
                 return trip
+        if sample.stream == "angle":
+            return self._angle_step(sample, state, w)
         if sample.stream != "loads":
             return None
         ld = state.loads
@@ -483,6 +562,17 @@ class SafetyMonitor:
                     trip = guard_cargo_shift(fit[0] + fit[1] * state.angle_rad, share, cfg)
                     if trip is not None:
                         return Trip(trip.cause, trip.detail, t)
+            elif len(shares) >= SHIFT_LOOKBACK + 2:
+                # no trend yet (the first 0.75 deg): a step of the share that holds for three samples against the
+                # share 50 ms before is a shift (a single odd frame is not)
+                now = float(np.median([*shares[-2:], share]))
+                before = float(shares[-SHIFT_LOOKBACK - 2])
+                if abs(now - before) > cfg.cargo_shift_share:
+                    return Trip(
+                        TripCause.CARGO_SHIFT,
+                        f"high-side share stepped to {now:.3f} from {before:.3f} before the trend was established",
+                        t,
+                    )
             w.angles.append(state.angle_rad)
             w.shares.append(share)
             if len(w.angles) % 5 == 0:  # the trend moves slowly: refit every fifth sample
@@ -490,6 +580,41 @@ class SafetyMonitor:
                 if trip is not None:
                     return trip
         return None
+
+    def _angle_step(self, sample: StampedSample, state: DeckState, w: _TiltWatch) -> Trip | None:
+        """Compare each inclinometer sample with the previous one and with the jacks' motion between them. The
+        interval comes from the sensor's own counter when it has one (the receive times bunch up on a busy host)."""
+        counter = sample.raw.counter
+        prev, w.prev_angle = w.prev_angle, (counter, sample.t_s, state.angle_rad)
+        if prev is None:
+            return None
+        if counter is not None and prev[0] is not None:
+            steps = (counter - prev[0]) % 65536
+            if not 0 < steps < 100:  # restarted or far apart: no step to judge
+                return None
+            dt = steps * self.cfg.angle_period_s
+        else:
+            dt = sample.t_s - prev[1]
+        return guard_angle_step(prev[2], state.angle_rad, dt, state.velocity_rad_s, self.cfg, state.t_s)
+
+    def _safe_stop(self, trip: Trip) -> Trip:
+        """The drive does not answer: a quick stop it may never receive is not enough. Use every channel the port
+        has left (DeckPort adapters that have them implement ``safe_stop(reason) -> list[str]``)."""
+        safe_stop = getattr(self.port, "safe_stop", None)
+        if safe_stop is None:
+            return trip
+        try:
+            done = list(safe_stop(trip.detail))
+        except Exception:  # noqa: BLE001 - the disable below still goes out
+            log.exception("safe stop failed")
+            done = ["safe stop failed"]
+        self.safe_stopped = True
+        new = Trip(trip.cause, f"{trip.detail}; safe stop: {', '.join(done) or 'no channel left'}", trip.t_s)
+        with self._lock:
+            if self._latched is trip:
+                self._latched = new
+            self.trips[:] = [new if t is trip else t for t in self.trips]
+        return new
 
     def _escalation(self, state: DeckState) -> Trip | None:
         """While latched only a worse cause counts: e-stop or a drive that can no longer be commanded."""
@@ -508,6 +633,8 @@ class SafetyMonitor:
             port.stop_now()
         except Exception:  # noqa: BLE001 - keep going: the follow-up may still make it safe
             log.exception("quick stop command failed")
+        if trip.cause in SAFE_STOP_ON:
+            trip = self._safe_stop(trip)
         reaction = REACTIONS[trip.cause]
         log.warning("SAFETY TRIP %s (%s): %s", trip.cause.value, reaction.value, trip.detail)
         try:

@@ -63,6 +63,7 @@ class Event(enum.Enum):
     ACKNOWLEDGE = "acknowledge fault"
     SUBMIT_ENTRIES = "submit entries"
     ANALYSED = "analysis finished"
+    ENTRIES_REJECTED = "entries rejected by the analysis"
     TICKET_DONE = "ticket written"
     ABORT = "abort"
 
@@ -113,6 +114,8 @@ TRANSITIONS: tuple[Transition, ...] = (
     # the end
     T(S.ENTRIES, E.SUBMIT_ENTRIES, S.ANALYSING, "entries_valid", "analyse"),
     T(S.ANALYSING, E.ANALYSED, S.TICKET, None, "ticket"),
+    # an entry the analysis cannot use: back to the entries, the measurements kept
+    T(S.ANALYSING, E.ENTRIES_REJECTED, S.ENTRIES, None, "entries_rejected"),
     T(S.TICKET, E.TICKET_DONE, S.DONE, None, "close"),
     # safety: a trip from any state where the deck may move or a vehicle stands on it
     *(T(src, E.TRIP, S.TRIPPED, None, "tripped") for src in (*_GROUP_STEPS, *_MOVING, S.IDLE, S.RECOVERY)),

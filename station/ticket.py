@@ -10,7 +10,9 @@ timeout), ``escpos`` (receipt printer via python-escpos, imported only when used
 
 from __future__ import annotations
 
+import getpass
 import logging
+import os
 import re
 import shutil
 import subprocess
@@ -19,15 +21,16 @@ import threading
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any, Protocol
 
+from model.inputs import escape_control
 from model.units import G0
 from station.errors import StationError
 from station.log.models import Outcome
 from station.log.repository import LogRepository
-from station.log.seal import SEAL_PLACEHOLDER, SEAL_PREFIX_LEN
+from station.log.seal import seal_text
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +97,16 @@ class TicketData:
     would_pass_lower_by_m: float | None = None  # equivalent lowering of the load
     would_pass_note: str | None = None
     seal_hash: str | None = None
+    seal_seq: int | None = None  # the seal's number in the log's chain (printed beside it)
+    # for enforcement (all optional: a ticket without them prints as before)
+    location: str | None = None  # where the station stands
+    trailer_plate: str | None = None
+    units: str | None = None  # fleet unit numbers, e.g. "tractor 412, trailer T88"
+    tyres: str | None = None  # the tyres used by the analysis, per group
+    suspensions: str | None = None  # the suspensions used, per group
+    action: str | None = None  # what the officer does: release / hold / refer (default: from the verdict)
+    software_version: str | None = None
+    last_calibration: str | None = None  # e.g. "last calibration 2026-12-01" or "CALIBRATION OVERDUE ..."
 
     def __post_init__(self) -> None:
         try:
@@ -133,7 +146,7 @@ def _g(x: float | None) -> str:
 def _field(label: str, value: str, width: int) -> list[str]:
     head = f"{label:<11}: "
     return textwrap.wrap(
-        value or "-",
+        escape_control(re.sub(r"[\t\n\r]+", " ", value or "-")),  # no escape sequence or cut command from a value
         width,
         initial_indent=head,
         subsequent_indent=" " * len(head),
@@ -141,6 +154,14 @@ def _field(label: str, value: str, width: int) -> list[str]:
         break_on_hyphens=False,
     ) or [head.rstrip()]
 
+
+ACTION_TEXT = {
+    Outcome.PASS: "RELEASE: the vehicle may continue",
+    Outcome.FAIL: "HOLD: the vehicle may not continue until the load is lowered or reduced and it passes",
+    Outcome.REFER: "REFER to a full tilt-table test before the vehicle continues",
+    Outcome.NOT_ASSESSED: "REFER: no verdict; inspect again or refer to a tilt-table test",
+    Outcome.ABORTED: "REFER: inspection aborted; inspect again",
+}
 
 _VERDICT_TEXT = {
     Outcome.PASS: "PASS - meets the rollover threshold limit",
@@ -158,29 +179,45 @@ def render_text(data: TicketData, width: int = WIDTH) -> str:
     rule, thin = "=" * width, "-" * width
     out = [rule, "TILT-DECK ROLLOVER SCREENING - INSPECTION TICKET".center(width).rstrip(), rule]
     out += _field("Station", f"{data.station_id}  {data.station_name}".strip(), width)
+    if data.location:
+        out += _field("Location", data.location, width)
     when = data.time.strftime("%Y-%m-%d %H:%M:%S %Z").strip()
+    if data.time.utcoffset() != timedelta(0):
+        when += data.time.astimezone(UTC).strftime("  (%Y-%m-%d %H:%M:%S UTC)")
     out += _field("Date, time", when, width)
     out += _field("Inspection", "-" if data.inspection_id is None else str(data.inspection_id), width)
     out += _field("Operator", data.operator, width)
     veh = [f"plate {data.plate}" if data.plate else "", f"id {data.vehicle_id}" if data.vehicle_id else ""]
+    veh.append(f"trailer plate {data.trailer_plate}" if data.trailer_plate else "")
     veh.append(f"permit {data.permit}" if data.permit else "")
     out += _field("Vehicle", "   ".join(x for x in veh if x) or "-", width)
+    if data.units:
+        out += _field("Unit nos", data.units, width)
     out += _field("Class", data.vehicle_class, width)
+    if data.tyres:
+        out += _field("Tyres", data.tyres, width)
+    if data.suspensions:
+        out += _field("Suspension", data.suspensions, width)
     out.append(thin)
     if data.groups:
         out.append(f"{'AXLE GROUP LOADS':<22}{'axles':>6}{'track m':>9}{'high kg':>11}{'low kg':>11}{'total kg':>11}")
         for g in data.groups:
             out.append(
-                f"  {g.name[:20]:<20}{g.axles:>6}{_m(g.track_m):>9}{_kg(g.high_n):>11}{_kg(g.low_n):>11}"
-                f"{_kg(g.load_n):>11}"
+                f"  {escape_control(g.name)[:20]:<20}{g.axles:>6}{_m(g.track_m):>9}{_kg(g.high_n):>11}"
+                f"{_kg(g.low_n):>11}{_kg(g.load_n):>11}"
             )
             if g.note:
-                out += textwrap.wrap(g.note, width, initial_indent="    note: ", subsequent_indent=" " * 10)
+                out += textwrap.wrap(
+                    escape_control(g.note), width, initial_indent="    note: ", subsequent_indent=" " * 10
+                )
+        loads = [g.load_n for g in data.groups]
+        if loads and all(x is not None for x in loads):
+            out.append(f"  {'GROSS WEIGHT':<20}{'':>6}{'':>9}{'':>11}{'':>11}{_kg(sum(x for x in loads if x)):>11}")
         out.append(thin)
     if data.cg:
         out.append(f"{'CG HEIGHT (m above ground)':<30}{'measured (apparent)':>22}{'model-consistent':>20}")
         for c in data.cg:
-            out.append(f"  {c.label[:28]:<28}{_m(c.apparent_m):>22}{_m(c.model_m):>20}")
+            out.append(f"  {escape_control(c.label)[:28]:<28}{_m(c.apparent_m):>22}{_m(c.model_m):>20}")
         out.append(thin)
     if data.threshold_g is not None:
         out += _field(
@@ -205,9 +242,17 @@ def render_text(data: TicketData, width: int = WIDTH) -> str:
         wp.append(data.would_pass_note)
     if wp:
         out += _field("Margin" if verdict is Outcome.PASS else "Would pass", ", ".join(wp), width)
+    if data.action or data.location or data.software_version or data.last_calibration:
+        out += _field("ACTION", data.action or ACTION_TEXT[verdict], width)
     out.append(rule)
-    seal = data.seal_hash[:SEAL_PREFIX_LEN] if data.seal_hash else SEAL_PLACEHOLDER
-    out += _field("Seal", f"sha256 {seal}   (check it against the log: station verify-log)", width)
+    if data.software_version:
+        out += _field("Software", f"tiltdeck {data.software_version}", width)
+    if data.last_calibration:
+        out += _field("Calibration", data.last_calibration, width)
+    out += _field("Officer", f"{data.operator}   signature: ____________________", width)
+    # the seal on a line of its own: filling it in never re-wraps the text around it
+    out.append(f"{'Seal':<11}: {seal_text(data.seal_hash, data.seal_seq)}")
+    out.append(" " * 13 + "check it against the log: station verify-log --ticket FILE")
     return "\n".join(line.rstrip() for line in out) + "\n"
 
 
@@ -275,8 +320,21 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name) or "ticket"
 
 
+TICKET_FILE_MODE = 0o640  # owner and group only: a ticket names the driver and the vehicle
+TICKET_DIR_MODE = 0o750
+
+
+def _write_private(path: Path, data: bytes) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, TICKET_FILE_MODE)
+    try:
+        os.write(fd, data)
+    finally:
+        os.close(fd)
+    os.chmod(path, TICKET_FILE_MODE)
+
+
 class FileBackend:
-    """Writes NAME.txt (and NAME.pdf) into a directory."""
+    """Writes NAME.txt (and NAME.pdf) into a directory (files 0640, a new directory 0750)."""
 
     name = "file"
 
@@ -286,12 +344,14 @@ class FileBackend:
     def print_ticket(self, job: PrintJob) -> PrintOutcome:
         base = _safe_name(job.name)
         try:
-            self.directory.mkdir(parents=True, exist_ok=True)
+            if not self.directory.is_dir():
+                self.directory.mkdir(parents=True, exist_ok=True)
+                os.chmod(self.directory, TICKET_DIR_MODE)
             paths = [self.directory / f"{base}.txt"]
-            paths[0].write_text(job.text, encoding="utf-8")
+            _write_private(paths[0], job.text.encode("utf-8"))
             if job.pdf is not None:
                 paths.append(self.directory / f"{base}.pdf")
-                paths[1].write_bytes(job.pdf)
+                _write_private(paths[1], job.pdf)
         except OSError as exc:
             raise PrintError(
                 f"cannot write the ticket into {self.directory}: {exc.strerror}", "check the ticket folder"
@@ -380,8 +440,8 @@ class EscPosBackend:
     def print_ticket(self, job: PrintJob) -> PrintOutcome:
         p = self._open()
         lines: list[str] = []
-        for line in job.text.splitlines():
-            lines += textwrap.wrap(line, self.width) or [""]
+        for line in job.text.splitlines():  # escaped again: a stored ticket may predate the escaping in _field
+            lines += textwrap.wrap(escape_control(line), self.width) or [""]
         try:
             p.text("\n".join(lines) + "\n")
             if self.cut:
@@ -453,49 +513,159 @@ class IssuedTicket:
     text: str
     pdf: bytes
     printing: Future[PrintOutcome] | None  # None when no backend was given
+    seal_seq: int | None = None
 
 
 def job_name(inspection_id: int, suffix: str = "") -> str:
     return f"ticket-{inspection_id:06d}{suffix}"
 
 
+def _pdf_path(outcome: PrintOutcome) -> str | None:
+    return next((p for p in outcome.paths if p.endswith(".pdf")), None)
+
+
 def issue_ticket(
     repo: LogRepository, inspection_id: int, data: TicketData, backend: PrinterBackend | None = None
 ) -> IssuedTicket:
-    """Close (with the ticket's verdict, if still open), seal, store the ticket with its seal, and print it."""
-    data = replace(data, inspection_id=inspection_id, seal_hash=None)
+    """Close (with the ticket's verdict, if still open), store the ticket, seal, fill its seal in (one
+    transaction), and print it; the print is logged and sealed as print 0 (the original)."""
+    data = replace(data, inspection_id=inspection_id, seal_hash=None, seal_seq=None)
     detail = repo.get_inspection(inspection_id)
     verdict = Outcome(data.verdict)
-    if detail.summary.closed_at is None:
-        repo.close_inspection(inspection_id, verdict, data.reason)
-    elif detail.summary.outcome != verdict.value:
+    if detail.summary.closed_at is not None and detail.summary.outcome != verdict.value:
         raise TicketError(
             f"inspection {inspection_id} closed as {detail.summary.outcome} but the ticket says {verdict.value}"
         )
-    ticket_id = repo.add_ticket(inspection_id, render_text(data))
-    seal = repo.seal(inspection_id)
-    sealed = replace(data, seal_hash=seal)
-    text, pdf = render_text(sealed), render_pdf(sealed)
-    repo.fill_ticket_seal(ticket_id, text, pdf)
+    done_pdf: list[bytes] = []
+
+    def finish(seal_hash: str, seq: int) -> tuple[str, bytes | None]:
+        sealed = replace(data, seal_hash=seal_hash, seal_seq=seq)
+        pdf = render_pdf(sealed)
+        done_pdf.append(pdf)
+        return render_text(sealed), pdf
+
+    info = repo.close_and_seal(inspection_id, verdict, data.reason, ticket_text=render_text(data), finish=finish)
+    assert info.ticket_id is not None
+    ticket_id = info.ticket_id
+    sealed = replace(data, seal_hash=info.hash, seal_seq=info.seq)
+    text, pdf = render_text(sealed), done_pdf[-1]
     fut = None
     if backend is not None:
+        who = data.operator
 
         def done(outcome: PrintOutcome) -> None:
-            pdf_path = next((p for p in outcome.paths if p.endswith(".pdf")), None)
-            error = None if outcome.ok else outcome.message
-            repo.mark_printed(ticket_id, outcome.backend, error=error, pdf_path=pdf_path)
+            repo.record_print(
+                ticket_id, outcome.backend, ok=outcome.ok, message=outcome.message, paths=outcome.paths, who=who
+            )
 
         fut = print_async(backend, PrintJob(job_name(inspection_id), text, pdf), done)
-    return IssuedTicket(inspection_id, ticket_id, seal, text, pdf, fut)
+    return IssuedTicket(inspection_id, ticket_id, info.hash, text, pdf, fut, info.seq)
 
 
-def reprint(repo: LogRepository, inspection_id: int, backend: PrinterBackend) -> PrintOutcome:
-    """Print the stored (sealed) ticket of an inspection again; waits for the backend."""
+def record_data(repo: LogRepository, inspection_id: int, outcome: Outcome | str, reason: str) -> TicketData:
+    """A ticket from what the log holds of an inspection that ends without a verdict (aborted, not assessed):
+    who, which vehicle, the groups weighed with their loads, and why it ended."""
+    d = repo.get_inspection(inspection_id)
+    s = d.summary
+    groups = tuple(
+        TicketGroup(
+            name=g.name,
+            axles=len(g.axles),
+            high_n=g.zero_high_n,
+            low_n=g.zero_low_n,
+            track_m=g.axles[0].track_m if g.axles else None,
+            note=g.skipped_reason or (f"{g.sample_count} samples recorded" if g.sample_count else None),
+        )
+        for g in d.groups
+    )
+    return TicketData(
+        station_id=s.station_id,
+        station_name=str(d.station.get("name", "")),
+        time=datetime.now(UTC),
+        operator=s.operator,
+        vehicle_id=s.vehicle_id,
+        verdict=outcome,
+        reason=reason,
+        inspection_id=inspection_id,
+        plate=s.plate,
+        permit=s.permit,
+        vehicle_class=s.vehicle_class,
+        groups=groups,
+    )
+
+
+def close_with_record(repo: LogRepository, inspection_id: int, outcome: Outcome | str, reason: str) -> IssuedTicket:
+    """Close an inspection that ends without a verdict and seal it, with a ticket (not printed) that records what
+    was measured; print it later with ``reprint``. An inspection closed already is sealed with its own outcome."""
+    d = repo.get_inspection(inspection_id)
+    if d.summary.closed_at is not None and d.summary.outcome is not None:
+        outcome, reason = d.summary.outcome, d.summary.outcome_reason or reason
+    return issue_ticket(repo, inspection_id, record_data(repo, inspection_id, outcome, reason), None)
+
+
+def reprint_mark(number: int, at: datetime, who: str) -> str:
+    """The line printed above a reprint: REPRINT n, when (UTC) and by whom."""
+    return f"*** REPRINT {number}  {at.astimezone(UTC):%Y-%m-%d %H:%M:%S} UTC  by {who or 'unknown'} ***"
+
+
+def reprint_pdf(text: str, mark: str) -> bytes:
+    """A reprint as a one-page PDF: the mark in a box, then the stored ticket text."""
+    from fpdf import FPDF
+
+    lines = text.splitlines()
+    pdf = FPDF(orientation="P", unit="mm", format="A4")
+    pdf.set_auto_page_break(False)
+    pdf.set_margins(15, 15, 15)
+    pdf.add_page()
+    pdf.set_font("Helvetica", "B", 13)
+    pdf.cell(0, 9, _latin1(mark), border=1, new_x="LMARGIN", new_y="NEXT")
+    pdf.ln(3)
+    size_pt = 9.0
+    while size_pt > 4 and len(lines) * size_pt * 0.3528 * 1.25 > pdf.h - pdf.get_y() - 15:
+        size_pt -= 0.5
+    pdf.set_font("Courier", "", size_pt)
+    for line in lines:
+        pdf.cell(0, size_pt * 0.3528 * 1.25, _latin1(line), new_x="LMARGIN", new_y="NEXT")
+    return bytes(pdf.output())
+
+
+def reprint(
+    repo: LogRepository, inspection_id: int, backend: PrinterBackend, *, who: str | None = None
+) -> PrintOutcome:
+    """Print the stored (sealed) ticket of an inspection again, marked REPRINT n with the time and ``who``
+    (default: the login name); waits for the backend. Every print is logged and sealed, files are never
+    overwritten (``ticket-NNNNNN-reprint-N``). A ticket never printed before prints as the original."""
     detail = repo.get_inspection(inspection_id)
     if not detail.tickets:
-        raise TicketError(f"inspection {inspection_id} has no ticket to reprint (it was never closed with a ticket)")
+        if detail.summary.closed_at is None:
+            raise TicketError(f"inspection {inspection_id} is still open: close it before printing its record")
+        raise TicketError(
+            f"inspection {inspection_id} has no ticket (closed by older software without one)",
+            "`station review show` and `review export` give what was measured",
+        )
     t = detail.tickets[-1]
-    outcome = print_now(backend, PrintJob(job_name(inspection_id, "-reprint"), t.text, t.pdf))
-    pdf_path = next((p for p in outcome.paths if p.endswith(".pdf")), None)
-    repo.mark_printed(t.id, outcome.backend, error=None if outcome.ok else outcome.message, pdf_path=pdf_path)
+    if who is None:
+        try:
+            who = getpass.getuser()
+        except (OSError, KeyError):
+            who = "unknown"
+    number = repo.next_print_number(t.id)
+    at = datetime.now(UTC)
+    if number == 0:
+        mark, job = "", PrintJob(job_name(inspection_id), t.text, t.pdf)
+    else:
+        mark = reprint_mark(number, at, who)
+        job = PrintJob(job_name(inspection_id, f"-reprint-{number}"), f"{mark}\n{t.text}", reprint_pdf(t.text, mark))
+    outcome = print_now(backend, job)
+    repo.record_print(
+        t.id,
+        outcome.backend,
+        ok=outcome.ok,
+        message=outcome.message,
+        paths=outcome.paths,
+        who=who,
+        mark=mark,
+        number=number,
+        at=at,
+    )
     return outcome

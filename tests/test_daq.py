@@ -86,10 +86,15 @@ def test_a_failing_sink_does_not_stop_the_acquisition() -> None:
     sink.fail = True
     daq = Daq(deck, sink)
     calls = []
-    daq.add_listener(lambda s, st: calls.append(s))
+    daq.add_listener(lambda s, st: calls.append((s, st)))
     daq.start()
     deck.step(3)
-    assert len(calls) == 9 and daq.counters.sink_errors == 9
+    # the acquisition goes on (the safety monitor must see the deck), but the first failure is a failed log:
+    # it is reported once in the state (a safety trip, station.safety.guard_log) and not tried again
+    assert len(calls) == 9 and daq.counters.sink_errors == 1
+    assert "disk full" in daq.latest().log_error and all(st.log_error for _, st in calls)
+    why = daq.sink_not_ready()
+    assert why is not None and "disk full" in why
 
 
 def test_tilt_rows_put_the_angle_on_the_load_timebase() -> None:

@@ -35,6 +35,7 @@ ENTRIES = OperatorEntries(
     axle_rating_kg={"tractor_rear": 20000 * LB_TO_KG, "trailer": 20000 * LB_TO_KG},
     tractor_size="large",
     trailer_width="wide",
+    fifth_wheel_ahead_m=0.0,  # Test #2 carries no fifth-wheel load forward (WFR = 0 in Table B2)
 )
 
 

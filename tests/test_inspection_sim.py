@@ -201,7 +201,7 @@ def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, statio
     try:
         closed = con.execute("select count(*) from inspections where closed_at is not null").fetchone()[0]
         dirs = dict(con.execute("select direction, count(*) from raw_samples group by direction").fetchall())
-        n_seal = con.execute("select count(*) from seals").fetchone()[0]
+        n_seal = con.execute("select count(*) from seals where kind = 'inspection'").fetchone()[0]
     finally:
         con.close()
     n_trans = sum(1 for k, _ in events if k == "transition")

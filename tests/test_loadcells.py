@@ -384,3 +384,41 @@ def test_impossible_command_arguments_are_refused_before_sending():
     with pytest.raises(ConfigurationError, match="full scale"):
         LoadCells(ScriptedPort([]), full_scale_n=0.0)
     drv.port.assert_done()  # type: ignore[attr-defined]
+
+
+def test_one_rogue_frame_far_ahead_does_not_blind_the_cells():
+    """A CRC-valid frame with seq + 20000 (200 s ahead of a stream that moved 10 ms) is dropped, and every good
+    frame after it is taken (issue 14 item 7: the old check dropped 3,000 good frames as "reordered")."""
+    drv, clock = make()
+    seen: list[int] = []
+    drv.add_listener(lambda s: seen.append(s.seq))
+    for seq in range(0, 10):
+        clock.t += 0.01
+        drv.feed(data(seq))
+    clock.t += 0.01
+    drv.feed(data(9 + 20000))  # the rogue
+    for seq in range(10, 3010):
+        clock.t += 0.01
+        drv.feed(data(seq))
+    assert seen == list(range(3010))
+    assert drv.counters.implausible_jumps == 1 and drv.counters.lost_frames == 0
+
+
+def test_a_rogue_frame_behind_and_a_restarted_counter_resynchronise():
+    drv, clock = make()
+    seen: list[int] = []
+    drv.add_listener(lambda s: seen.append(s.seq))
+    for seq in range(30000, 30010):
+        clock.t += 0.01
+        drv.feed(data(seq))
+    drv.feed(data(30009 + 40000 - 65536))  # far behind: dropped like a late frame
+    for seq in range(30010, 30020):
+        clock.t += 0.01
+        drv.feed(data(seq))
+    assert seen == list(range(30000, 30020))
+    # the indicator restarts its counter: three frames in sequence are the stream, taken up from the third
+    for seq in range(0, 100):
+        clock.t += 0.01
+        drv.feed(data(seq))
+    assert seen[20:] == list(range(2, 100))
+    assert drv.counters.resyncs == 1

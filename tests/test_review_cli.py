@@ -103,15 +103,22 @@ def test_export_csv_has_one_row_per_raw_sample(db: Path, capsys) -> None:
 
 def test_reprint_writes_the_stored_ticket_and_pdf(db: Path, tmp_path: Path, capsys) -> None:
     out_dir = tmp_path / "tickets"
-    code, out, _ = _run(capsys, "review", "reprint", "1", "--backend", "file", "--dir", str(out_dir), "--db", str(db))
-    assert code == 0 and "reprinted" in out
-    txt = (out_dir / "ticket-000001-reprint.txt").read_text()
+    argv = ("review", "reprint", "1", "--backend", "file", "--dir", str(out_dir), "--db", str(db), "--who", "A. Clerk")
+    code, out, _ = _run(capsys, *argv)
+    assert code == 0 and "printed (the original" in out  # issued without a printer: this is its first print
+    txt = (out_dir / "ticket-000001.txt").read_text()
     with sqlite3.connect(db) as con:
         stored, seal = con.execute("SELECT t.text, s.hash FROM tickets t JOIN seals s USING (inspection_id)").fetchone()
     assert txt == stored and seal[:16] in txt
-    assert (out_dir / "ticket-000001-reprint.pdf").read_bytes().startswith(b"%PDF")
+    assert (out_dir / "ticket-000001.pdf").read_bytes().startswith(b"%PDF")
+    code, out, _ = _run(capsys, *argv)
+    assert code == 0 and "reprinted as REPRINT 1" in out
+    again = (out_dir / "ticket-000001-reprint-1.txt").read_text()
+    assert again.startswith("*** REPRINT 1 ") and "by A. Clerk" in again.splitlines()[0]
+    assert again.split("\n", 1)[1] == stored and (out_dir / "ticket-000001.txt").read_text() == txt
+    assert (out_dir / "ticket-000001-reprint-1.pdf").read_bytes().startswith(b"%PDF")
     code, out, _ = _run(capsys, "verify-log", "--db", str(db))
-    assert code == 0  # a reprint does not alter the sealed record
+    assert code == 0  # prints are logged and sealed; the sealed record is unchanged
 
 
 def test_reprint_without_a_ticket_says_so(db: Path, tmp_path: Path, capsys) -> None:
@@ -153,4 +160,5 @@ def test_missing_and_foreign_databases_get_clear_messages(tmp_path: Path, capsys
 def test_verify_log_json(db: Path, capsys) -> None:
     code, out, _ = _run(capsys, "verify-log", "--db", str(db), "--json")
     d = json.loads(out)
-    assert code == 0 and d["ok"] and d["seals_checked"] == 2
+    assert code == 0 and d["ok"] and d["inspections_sealed"] == 2
+    assert d["outcomes"] == {"PASS": 1, "NOT_ASSESSED": 1} and d["anchored"] == d["seals_checked"]

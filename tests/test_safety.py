@@ -320,6 +320,7 @@ def test_trip_ends_in_the_safe_state_with_the_event_logged(fault: Fault, where: 
             assert g is not None and g.tilt is not None
         else:
             assert g is None or g.tilt is None
+        deck.step_until(lambda: insp.guard_tilt_allowed() is None)  # faulted readings leave the weighing window
         insp.tilt()
         deck.step_until(lambda: insp.state is State.TILTED)
     finally:

@@ -55,11 +55,11 @@ def _verify(db: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
 def test_seals_chain_each_to_the_previous_and_verify_ok(repo: LogRepository, db: Path, capsys) -> None:
     ids = _three_sealed(repo)
     with sqlite3.connect(db) as con:
-        rows = con.execute("SELECT inspection_id, prev_hash, hash FROM seals ORDER BY id").fetchall()
-    assert [r[0] for r in rows] == ids
-    assert rows[0][1] == GENESIS_HASH
-    assert rows[1][1] == rows[0][2] and rows[2][1] == rows[1][2]
-    assert len({r[2] for r in rows}) == 3
+        rows = con.execute("SELECT inspection_id, prev_hash, hash, kind FROM seals ORDER BY id").fetchall()
+    assert [r[0] for r in rows if r[3] == "inspection"] == ids
+    assert rows[0][1] == GENESIS_HASH and rows[0][3] == "station"  # the station row is sealed first
+    assert all(rows[k][1] == rows[k - 1][2] for k in range(1, len(rows)))
+    assert len({r[2] for r in rows}) == len(rows) == 4
     code, out = _verify(db, capsys)
     assert code == 0 and "3 sealed" in out
 
@@ -115,7 +115,7 @@ def test_a_deleted_inspection_whose_seal_remains_is_named(repo: LogRepository, d
     ids = _three_sealed(repo)
     _sql(db, "DELETE FROM inspections WHERE id = ?", ids[0])
     code, out = _verify(db, capsys)
-    assert code == 1 and f"inspection {ids[0]}: sealed (seal #1) but missing from the log" in out
+    assert code == 1 and f"inspection {ids[0]}: sealed (seal #2) but missing from the log" in out
     assert "raw samples belong to no inspection" in out
 
 
@@ -130,7 +130,8 @@ def test_a_removed_last_seal_is_reported_as_unsealed(repo: LogRepository, db: Pa
     ids = _three_sealed(repo)
     _sql(db, "DELETE FROM seals WHERE inspection_id = ?", ids[2])
     code, out = _verify(db, capsys)
-    assert code == 1 and f"inspection {ids[2]}: closed but not sealed" in out
+    assert code == 1 and f"inspection {ids[2]}: closed (PASS) but not sealed" in out
+    assert "seal(s) #4 are in the anchor file but not in the log" in out
 
 
 def _ticket(iid: int) -> TicketData:
@@ -165,7 +166,7 @@ def test_a_forged_seal_hash_is_detected(repo: LogRepository, db: Path, capsys) -
     ids = _three_sealed(repo)
     _sql(db, "UPDATE seals SET hash = ? WHERE inspection_id = ?", "f" * 64, ids[2])
     code, out = _verify(db, capsys)
-    assert code == 1 and f"inspection {ids[2]}: seal #3 altered" in out
+    assert code == 1 and f"inspection {ids[2]}: seal #4 altered" in out
 
 
 def test_only_closed_inspections_are_sealed_and_only_once(repo: LogRepository) -> None:

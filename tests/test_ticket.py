@@ -255,5 +255,5 @@ def test_a_failed_print_is_recorded_and_reprint_works(repo: LogRepository, tmp_p
     assert t.printed_at is None and t.print_error is not None and "not installed" in t.print_error
     out = reprint(repo, iid, FileBackend(tmp_path))
     assert out.ok and repo.get_inspection(iid).tickets[0].printed_at is not None
-    assert os.path.exists(tmp_path / f"ticket-{iid:06d}-reprint.pdf")
+    assert os.path.exists(tmp_path / f"ticket-{iid:06d}.pdf")  # the original never came out: this is it
     assert repo.verify().ok

@@ -28,6 +28,7 @@ ACTION_NAMES = (
     "acknowledge_fault",
     "confirm_lowering",
     "submit_entries",
+    "reset_drive_fault",
 )
 
 
@@ -162,7 +163,8 @@ class ScriptedInspection:
 
             raise SequenceError(self.fail[name])
 
-    def start(self, vehicle_id: str, vehicle_class: str, operator: str) -> None:
+    def start(self, vehicle_id: str, vehicle_class: str, operator: str, *, vehicle: Any = None) -> None:
+        self.vehicle = vehicle
         self._call("start", vehicle_id, vehicle_class, operator)
 
     def weigh(self) -> None:
@@ -194,6 +196,9 @@ class ScriptedInspection:
 
     def acknowledge_fault(self) -> None:
         self._call("acknowledge_fault")
+
+    def reset_drive_fault(self) -> None:
+        self._call("reset_drive_fault")
 
     def submit_entries(self, entries: OperatorEntries) -> None:
         self._call("submit_entries", entries)

@@ -118,6 +118,8 @@ async def identify(pilot, plate: str = "TST001", operator: str = "ann") -> None:
     await wait_for(pilot, lambda: state(app) == "idle", "the idle deck")
     await pilot.press("v")
     await wait_for(pilot, lambda: app.screen.name == "vehicle", "the vehicle screen")
+    # the screen takes the keys once its first field has the focus (a loaded host composes it slowly)
+    await wait_for(pilot, lambda: app.focused is not None and app.focused.id == "vehicle_id", "the plate field")
     await pilot.press(*plate, "tab", "tab", *operator, "ctrl+s")
     await wait_for(pilot, lambda: state(app) == "approach", "the inspection to start")
     await wait_for(pilot, lambda: app.screen.name == "deck", "back on the deck screen")
@@ -156,8 +158,9 @@ async def test_complete_inspection_by_key_presses_ends_with_ticket_and_record(li
         await tilt_group(pilot)
         await pilot.press("f5")
         await wait_for(pilot, lambda: state(app) == "entries" and app.screen.name == "vehicle", "the entries")
-        # focus is back on the operator field: tab on through the entries in screen order
-        await pilot.press("tab", *"11R22.5", "tab", *"11R22.5", "tab", *"11R22.5", "tab")
+        await wait_for(pilot, lambda: app.focused is not None and app.focused.id == "tyre_front", "the first tyre")
+        # the entries start with the focus on the first tyre: tab on through them in screen order
+        await pilot.press(*"11R22.5", "tab", *"11R22.5", "tab", *"11R22.5", "tab")
         await select_first(pilot)
         await pilot.press("tab", *"1.016", "tab", *"9071.85", "tab", "tab")
         await select_first(pilot)

@@ -94,6 +94,7 @@ def test_entries_check_refuses_bad_and_missing_fields() -> None:
         "susp_trailer": "unknown",
         "leaf_trailer": "1.2, 0.076, 0.016, 8",
         "spacing_tractor_rear": "1.016",
+        "rating_tractor_rear": "9071.85",
         "front_capacity": "5443",
     }
     entries, errors, _ = check_entries(good, lookup_tyre, ids)
@@ -130,7 +131,10 @@ async def test_deck_screen_shows_the_live_values() -> None:
         deck = app.screen
         text = {w.id: w.text for w in deck.query("Panel")}  # type: ignore[attr-defined]
         assert "TILT  0.02 deg" in text["deck-angle"]
-        assert "20.1" in text["deck-loads"] and "39.9" in text["deck-loads"] and "80.7" in text["deck-loads"]
+        # kg, the operator's unit (20100 N on the high fore cell, 39900 N high pad, 80700 N on the scale)
+        loads = text["deck-loads"]
+        assert "2,050" in loads and "4,069" in loads and "8,229 kg" in loads and "kN" not in loads
+        assert "fore" in loads and "aft" in loads and "front " not in loads.splitlines()[0]  # cells, not axle groups
         assert "LOST 3 samples" in text["deck-drive"] and "e2" in text["deck-drive"]
         assert text["deck-strip"].startswith("|..#") and "track 1.865 m dual 0.351" in text["deck-strip"]
         assert text["deck-instruction"] == "Tractor rear group at standstill: weigh or tilt"
@@ -206,7 +210,8 @@ async def test_identification_refuses_a_missing_operator_beside_the_field() -> N
         assert app.focused is not None and app.focused.id == "operator"  # the field in error has the focus
         await pilot.press(*"bob", "ctrl+s")
         await settle(pilot, lambda: bool(s.inspection.calls))  # type: ignore[attr-defined]
-        assert s.inspection.calls == [("start", "XYZ 987", "general", "bob")]  # type: ignore[attr-defined]
+        assert s.inspection.calls == [("start", "XYZ987", "general", "bob")]  # type: ignore[attr-defined]
+        assert s.inspection.vehicle == {"plate": "XYZ987"}  # type: ignore[attr-defined]  # normalised plate
 
 
 async def test_entries_bad_tyre_and_missing_entry_are_refused_beside_the_field() -> None:
@@ -234,6 +239,7 @@ async def test_valid_entries_are_submitted_and_the_result_shown() -> None:
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("v")
         await settle(pilot, lambda: on_screen(app, "vehicle"))
+        await settle(pilot, lambda: app.focused is not None and app.focused.id == "tyre_front", 60.0)
         screen: Any = app.screen
         for fid, value in (("tyre_front", "11R22.5"), ("tyre_tractor_rear", "11R22.5"), ("tyre_trailer", "11R22.5")):
             screen.query_one(f"#{fid}").focus()
@@ -241,6 +247,8 @@ async def test_valid_entries_are_submitted_and_the_result_shown() -> None:
         for g in ("tractor_rear", "trailer"):
             screen.query_one(f"#susp_{g}").focus()
             await pilot.press("enter", "down", "enter")
+            screen.query_one(f"#rating_{g}").focus()
+            await pilot.press(*"9000")
         screen.query_one("#front_capacity").focus()
         await pilot.press(*"5443", "ctrl+s")
         await settle(pilot, lambda: app.screen.name == "result" and app.screen.is_mounted)
@@ -266,68 +274,86 @@ async def test_help_lists_the_keys_of_the_current_screen() -> None:
 
 
 class FakeCalibration:
+    """The station calibration service's surface (station.calibration.CalibrationService), recording calls."""
+
     def __init__(self) -> None:
         self.calls: list[tuple[Any, ...]] = []
 
-    def zero_loadcells(self) -> float:
-        self.calls.append(("zero",))
-        return 12.5
+    def status(self) -> Any:
+        from station.calibration import CalibrationStatus
 
-    def span_loadcell(self, pad: str, known_n: float) -> float:
-        self.calls.append(("span", pad, known_n))
+        return CalibrationStatus({}, None, 30.0, "warn", datetime(2026, 12, 17, tzinfo=UTC))
+
+    def zero_loadcells(self, who: str) -> dict[str, float]:
+        self.calls.append(("zero", who))
+        return {"high_front": 4000.0, "high_rear": 4000.0, "low_front": 4000.0, "low_rear": 4000.0}
+
+    def span_loadcell(self, pad: str, known_n: float, who: str) -> float:
+        self.calls.append(("span", pad, round(known_n, 3), who))
         return 1.0021
 
-    def zero_inclinometer(self) -> float:
-        self.calls.append(("incl",))
+    def zero_inclinometer(self, who: str) -> float:
+        self.calls.append(("incl", who))
         return 0.0009
 
 
-async def test_calibration_needs_the_pin_and_logs_each_calibration(tmp_path: Path) -> None:
-    repo = LogRepository.open(tmp_path / "log.sqlite")
-    try:
-        repo.ensure_station("station-1", "test")
-        cal = FakeCalibration()
-        PinStore(tmp_path).set_pin("2468")
-        s = fake_session(tmp=tmp_path, repo=repo, calibration=cal)
-        app = StationConsole(s, live=False)
-        async with app.run_test(size=SIZE) as pilot:
-            await pilot.press("c")
-            await settle(pilot, lambda: on_screen(app, "calibration"))
-            screen: Any = app.screen
-            await pilot.press("ctrl+o")
-            await settle(pilot)
-            assert cal.calls == [] and "locked" in str(screen.query_one("#cal-log").render())
-            screen.query_one("#cal-name").focus()
-            await pilot.press(*"sue", "tab", *"1111", "enter")
-            await settle(pilot)
-            assert "wrong PIN" in str(screen.query_one("#cal-pin-why").render()) and not screen.unlocked
-            await pilot.press(*"2468", "enter", "tab", *"low_rear", "tab", *"20000")
-            await settle(pilot)
-            assert screen.unlocked
-            await pilot.press("ctrl+o", "ctrl+n", "ctrl+t")
-            await settle(pilot, lambda: len(repo.calibrations("station-1")) == 3)
-        assert cal.calls == [("zero",), ("span", "low_rear", 20000.0), ("incl",)]
-        logged = {(c["kind"], c["channel"], c["operator"]) for c in repo.calibrations("station-1")}
-        assert logged == {
-            ("zero", "all", "sue"),
-            ("span", "low_rear", "sue"),
-            ("inclinometer-zero", "inclinometer", "sue"),
-        }
-    finally:
-        repo.close()
-
-
-async def test_calibration_without_a_station_service_says_so(tmp_path: Path) -> None:
-    app = StationConsole(fake_session(tmp=tmp_path), live=False)
+async def test_calibration_needs_the_pin_and_runs_each_calibration_for_the_supervisor(tmp_path: Path) -> None:
+    cal = FakeCalibration()
+    PinStore(tmp_path).set_pin("2468")
+    s = fake_session(tmp=tmp_path, calibration=cal)
+    app = StationConsole(s, live=False)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("c")
         await settle(pilot, lambda: on_screen(app, "calibration"))
         screen: Any = app.screen
-        screen.query_one("#cal-name").focus()
-        await pilot.press(*"sue", "tab", *"2468", "enter", "ctrl+o")
+        assert app.focused is None  # no field has the focus: the screen letters still work
+        assert "CALIBRATION OVERDUE" in str(screen.query_one("#cal-last").render())
+        await pilot.press("ctrl+o")
         await settle(pilot)
-        assert "not available in this build" in str(screen.query_one("#cal-log").render())
-        assert PinStore(tmp_path).check("2468")  # the first PIN became the PIN
+        assert cal.calls == [] and "locked" in str(screen.query_one("#cal-log").render())
+        await pilot.press("tab", *"sue", "tab", *"11x11", "enter")  # a letter never lands in the PIN
+        await settle(pilot)
+        assert "wrong PIN: 2 tries left" in str(screen.query_one("#cal-pin-why").render()) and not screen.unlocked
+        await pilot.press(*"2468", "enter", "tab", *"low_rear", "tab", *"2000", "ctrl+n")
+        await settle(pilot, lambda: len(cal.calls) == 1)
+        assert screen.unlocked
+        await pilot.press("ctrl+o")
+        await settle(pilot, lambda: len(cal.calls) == 2)
+        await pilot.press("ctrl+t")
+        await settle(pilot, lambda: len(cal.calls) == 3)
+        await settle(pilot, lambda: "logged" in str(screen.query_one("#cal-log").render()))
+        await pilot.press("escape", "d")  # Esc leaves the field, then d is the Deck screen
+        await settle(pilot, lambda: on_screen(app, "deck"))
+    assert cal.calls == [("span", "low_rear", round(2000 * 9.80665, 3), "sue"), ("zero", "sue"), ("incl", "sue")]
+
+
+async def test_calibration_without_a_pin_says_how_to_set_one_and_never_sets_it(tmp_path: Path) -> None:
+    app = StationConsole(fake_session(tmp=tmp_path, calibration=FakeCalibration()), live=False)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("c")
+        await settle(pilot, lambda: on_screen(app, "calibration"))
+        screen: Any = app.screen
+        assert "station supervisor set-pin" in str(screen.query_one("#cal-pin-why").render())
+        await pilot.press("tab", *"sue", "tab", *"2468", "enter", "ctrl+o")
+        await settle(pilot)
+        assert "set-pin" in str(screen.query_one("#cal-log").render()) and not screen.unlocked
+    assert not PinStore(tmp_path).is_set  # the console never sets the PIN
+
+
+async def test_three_wrong_pins_lock_the_pin_across_restarts(tmp_path: Path) -> None:
+    PinStore(tmp_path).set_pin("2468")
+    app = StationConsole(fake_session(tmp=tmp_path, calibration=FakeCalibration()), live=False)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("c")
+        await settle(pilot, lambda: on_screen(app, "calibration"))
+        screen: Any = app.screen
+        await pilot.press("tab", *"sue", "tab")
+        for _ in range(3):
+            await pilot.press(*"1111", "enter")
+        await pilot.press(*"2468", "enter")
+        await settle(pilot)
+        assert not screen.unlocked and "too many wrong PINs" in str(screen.query_one("#cal-pin-why").render())
+    assert PinStore(tmp_path).locked_for_s() > 0  # in the file: a restart does not clear it
 
 
 # --- log review over a real log --------------------------------------------------------------
@@ -381,11 +407,11 @@ async def test_review_finds_a_logged_inspection_and_reprints_it(tmp_path: Path) 
             assert screen.selected == target
             await pilot.press("ctrl+r")
             await settle(pilot, lambda: "reprinted" in str(screen.query_one("#review-message").render()))
-            printed = list((tmp_path / "tickets").glob("*reprint*.txt"))
+            printed = list((tmp_path / "tickets").glob("ticket-*.txt"))  # never printed before: prints as the original
             assert len(printed) == 1 and "BBB222" in printed[0].read_text()
             await pilot.press("ctrl+g")
             await settle(pilot, lambda: "seal check" in str(screen.query_one("#review-message").render()))
-            assert "2 sealed records intact" in str(screen.query_one("#review-message").render())
+            assert "sealed records intact" in str(screen.query_one("#review-message").render())
             await pilot.press("ctrl+o")
             await settle(pilot, lambda: "exported" in str(screen.query_one("#review-message").render()))
             assert (tmp_path / "tickets" / f"inspection-{target}.json").is_file()

@@ -16,11 +16,11 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from textual.app import App, ComposeResult
+from textual.app import App, ComposeResult, ScreenStackError
 from textual.binding import Binding
 from textual.containers import Vertical
 from textual.screen import ModalScreen
-from textual.widgets import Input, Label, Static
+from textual.widgets import Input, Label, Select, Static
 
 from model.recording import OperatorEntries
 
@@ -30,6 +30,7 @@ from .help import HelpScreen
 from .keys import ACTION_HELP, ACTION_KEYS, ESTOP_KEY, SCREEN_KEYS
 from .result import ResultScreen
 from .review import ReviewScreen
+from .scenario import EMPTY_DECK, ScenarioScreen, scenario_choices
 from .session import ConsoleSession, build_session
 from .training import TrainingScreen
 from .vehicle import REAR_GROUPS, VehicleScreen
@@ -65,6 +66,33 @@ class ReasonScreen(ModalScreen[str | None]):
         self.dismiss(None)
 
 
+class ConfirmScreen(ModalScreen[bool]):
+    """A yes/no question: y or Enter confirms, n or Esc cancels."""
+
+    BINDINGS = [
+        Binding("y,enter", "answer(True)", "yes"),
+        Binding("n,escape", "answer(False)", "no"),
+    ]
+
+    def __init__(self, question: str) -> None:
+        super().__init__()
+        self.question = question
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="reason-box"):
+            yield Label(self.question)
+            yield Static("y or Enter: yes   n or Esc: no", id="confirm-why")
+
+    def action_answer(self, yes: bool) -> None:
+        self.dismiss(yes)
+
+
+QUIT_SAFE_STATES = ("idle", "done", "aborted")
+# states a quit waits out: the deck is moving (the abort lowers it) or the ticket is being written
+QUIT_WAIT_STATES = ("aborting", "tilting", "holding", "lowering", "recovery lowering", "analysing", "ticket")
+QUIT_WAIT_S = 120.0  # wall s: how long a quit waits for a tilted deck to come down before disabling the drive
+
+
 class StationConsole(App[None]):
     """The tilt-deck console. ``live=False`` draws once and never refreshes (frozen snapshot tests)."""
 
@@ -73,6 +101,8 @@ class StationConsole(App[None]):
     TITLE = "tilt-deck station"
     BINDINGS = [
         Binding(ESTOP_KEY, "estop", "E-STOP", priority=True),
+        Binding("ctrl+q", "request_quit", "quit", priority=True),
+        Binding("escape", "leave_field", "leave the text field", show=False),
         Binding("f1", "help", "help"),
         *(Binding(key, f"step('{name}')", ACTION_HELP[name], show=False) for name, key in ACTION_KEYS.items()),
         *(Binding(k, f"show('{name}')", text, show=False) for k, (name, text) in SCREEN_KEYS.items()),
@@ -86,7 +116,10 @@ class StationConsole(App[None]):
         live: bool = True,
         owns_session: bool = False,
         catalogs: tuple[Any, Any] | None = None,
+        rebuild: Callable[[str | None], ConsoleSession] | None = None,
     ) -> None:
+        """``rebuild(scenario)``: a new session on the simulated deck with that scenario (None: empty deck);
+        the console offers the scenario picker when it has one."""
         super().__init__()
         if not 1.0 <= refresh_hz <= 30.0:
             raise ValueError(f"refresh rate {refresh_hz} Hz is outside 1..30 Hz")
@@ -103,6 +136,9 @@ class StationConsole(App[None]):
         self.refreshes = 0  # redraws done (the benchmark reads it)
         self._last_state = ""
         self._shown_result_for: object = None
+        self.rebuild = rebuild
+        self.switching = False  # a new session is being built: nothing to draw from
+        self.quitting = False
 
     # --- set-up ----------------------------------------------------------------------------
     def on_mount(self) -> None:
@@ -121,6 +157,121 @@ class StationConsole(App[None]):
         self.call_after_refresh(self.refresh_view)
         if self.live:
             self.set_interval(1.0 / self.refresh_hz, self.refresh_view)
+        if s.is_sim and s.scenario is None and self.rebuild is not None:
+            self.call_after_refresh(self.action_pick_scenario)
+
+    # --- the simulated vehicle (scenario) ------------------------------------------------------
+    def action_pick_scenario(self) -> None:
+        """The scenario picker (simulated deck); refused while an inspection is under way."""
+        if self.rebuild is None or not self.session.is_sim:
+            self.set_message("! the scenario is chosen on the simulated deck only (station console --sim)")
+            return
+        state = self.session.inspection.snapshot().state
+        if state not in QUIT_SAFE_STATES:
+            self.set_message(f"! finish or abort the inspection first (now: {state}), then choose a scenario")
+            return
+        choices = scenario_choices()
+        if not choices:
+            self.set_message("! no scenarios in this build (config/scenarios)")
+            return
+        current = getattr(self.session.scenario, "name", None)
+        self.push_screen(ScenarioScreen(choices, current), self._scenario_chosen)
+
+    def _scenario_chosen(self, name: str | None) -> None:
+        if name is None:
+            self.set_message("deck kept as it is" + ("" if self.session.mover else ": no vehicle (F1 help)"))
+            return
+        scenario = None if name == EMPTY_DECK else name
+        self.switching = True
+        self.set_message(f"loading {'the empty deck' if scenario is None else 'scenario ' + scenario}...")
+        rebuild = self.rebuild
+        assert rebuild is not None
+        old = self.session
+
+        def job() -> None:
+            old.close()
+            try:
+                new = rebuild(scenario)
+            except Exception as exc:  # noqa: BLE001 - shown; the console must not die
+                log.exception("rebuilding the session for scenario %s", scenario)
+                msg = getattr(exc, "user_message", None) or f"{type(exc).__name__}: {exc}"
+                post_call(self, self._session_failed, f"! scenario {scenario}: {msg}")
+                return
+            post_call(self, self.replace_session, new)
+
+        threading.Thread(target=job, name="console-scenario", daemon=True).start()
+
+    def _session_failed(self, message: str) -> None:
+        self.set_message(message + ": restart the console")
+
+    def replace_session(self, new: ConsoleSession) -> None:
+        """Use ``new`` from now on (the old one is closed): every screen that holds the session follows."""
+        self.session = new
+        self.owns_session = True
+        for name in ("calibration", "training"):
+            scr = self.get_screen(name)
+            scr.session = new  # type: ignore[attr-defined]
+            if hasattr(scr, "session_changed"):
+                scr.session_changed()
+        review = self.get_screen("review", ReviewScreen)
+        review.repo, review.ticket_dir = new.repo, new.ticket_dir
+        self._last_state = ""
+        self.switching = False
+        sc = new.scenario
+        if sc is not None:
+            self.set_message(f"scenario {sc.name}: {sc.title}. Press v to identify the vehicle"[:200])
+        else:
+            self.set_message("empty deck: no vehicle (calibration); t then o chooses a scenario")
+        self.refresh_view()
+
+    # --- keys that work everywhere ----------------------------------------------------------
+    def action_leave_field(self) -> None:
+        """Esc: leave the text field (letters switch screens again)."""
+        focused = self.focused
+        if isinstance(focused, (Input, Select)) or (
+            focused is not None and focused.parent is not None and isinstance(focused.parent, Select)
+        ):
+            self.screen.set_focus(None)
+            self.set_message("left the field: letters switch screens (v d r l c t), Tab enters the fields")
+
+    def action_request_quit(self) -> None:
+        """ctrl+q: quit at once when no inspection is under way; otherwise confirm, then leave the deck safe."""
+        if self.quitting:
+            return
+        if isinstance(self.screen, ConfirmScreen):
+            return
+        try:
+            view = self.session.inspection.snapshot()
+        except Exception:  # noqa: BLE001 - no state to protect
+            self.exit()
+            return
+        under_way = bool(view.vehicle_id) and view.state not in ("done", "aborted")
+        if not under_way and view.state not in QUIT_WAIT_STATES:
+            self.exit()  # no inspection, nothing moving: the session close leaves the drive disabled
+            return
+        what = f"vehicle {view.vehicle_id}" if view.vehicle_id else "the deck"
+        question = (
+            f"An inspection of {what} is under way ({view.state}). Quit? It is aborted and the deck "
+            "is lowered and left with the drive disabled."
+        )
+        self.push_screen(ConfirmScreen(question), self._quit_answered)
+
+    def _quit_answered(self, yes: bool | None) -> None:
+        if not yes:
+            self.set_message("not quitting: the inspection goes on")
+            return
+        self.quitting = True
+        self.set_message("quitting: aborting the inspection and lowering the deck (F12 stops at once)")
+        insp = self.session.inspection
+
+        def job() -> None:
+            try:
+                make_deck_safe(insp, QUIT_WAIT_S)
+            except Exception:  # noqa: BLE001 - quitting goes on; the drive is disabled by the session close
+                log.exception("making the deck safe before quitting")
+            post_call(self, self.exit)
+
+        threading.Thread(target=job, name="console-quit", daemon=True).start()
 
     def on_run_later(self, message: RunLater) -> None:
         message.fn(*message.args)
@@ -134,15 +285,29 @@ class StationConsole(App[None]):
     # --- the refresh ----------------------------------------------------------------------
     def refresh_view(self) -> None:
         """Redraw the current screen from one snapshot; follow the inspection to the next screen it needs."""
+        if self.switching:
+            return
+        try:
+            self.screen  # noqa: B018 - raises while the console starts or shuts down (no screen yet / any more)
+        except ScreenStackError:
+            return
         try:
             view = self.session.inspection.snapshot()
         except Exception as exc:  # noqa: BLE001 - the screen must keep running
+            if self.switching:
+                return
             log.exception("snapshot failed")
             self.set_message(f"! station state unavailable: {exc}")
             return
         self.refreshes += 1
         if self.message and time.monotonic() - self._message_t > MESSAGE_HOLD_S:
             self.message = ""
+        if self._last_state and view.state != self._last_state and time.monotonic() - self._message_t > 0.5:
+            # a message is about the step it was given in: a new step clears it (unless it was just given)
+            self.message = ""
+            setter = getattr(self.screen, "set_message", None)
+            if callable(setter) and self.screen.is_mounted and isinstance(self.screen, VehicleScreen):
+                setter("")
         screen = self.screen
         try:
             if not screen.is_mounted:  # switched to, not composed yet: the next refresh draws it
@@ -151,6 +316,8 @@ class StationConsole(App[None]):
                 screen.show(view, self.session.station_name or self.session.station_id, self.message)
             elif isinstance(screen, TrainingScreen):
                 screen.show(view)
+            elif isinstance(screen, VehicleScreen):
+                screen.show_state(view)
         except Exception:  # noqa: BLE001 - a drawing error must never end the console (the deck keeps running)
             log.exception("refreshing the %s screen failed", screen.name)
         if view.state != self._last_state:
@@ -203,9 +370,15 @@ class StationConsole(App[None]):
         return self._pending > 0
 
     def submit_action(
-        self, label: str, fn: Callable[..., Any], *args: Any, then: Callable[[], None] | None = None
+        self,
+        label: str,
+        fn: Callable[..., Any],
+        *args: Any,
+        then: Callable[[], None] | None = None,
+        on_error: Callable[[BaseException], None] | None = None,
     ) -> Future[Any]:
-        """Run ``fn(*args)`` on the action thread; errors come back as the operator message."""
+        """Run ``fn(*args)`` on the action thread; errors come back as the operator message (and to
+        ``on_error`` on the app's thread)."""
         with self._pending_lock:
             self._pending += 1
 
@@ -218,6 +391,8 @@ class StationConsole(App[None]):
                     log.exception("console action %s failed", label)
                     msg = f"{type(exc).__name__}: {exc}"
                 post_call(self, self.set_message, f"! {label}: {msg}")
+                if on_error is not None:
+                    post_call(self, on_error, exc)
             else:
                 if then is not None:
                     post_call(self, then)
@@ -253,19 +428,31 @@ class StationConsole(App[None]):
         threading.Thread(target=stop, name="console-estop", daemon=True).start()
         self.set_message("E-STOP sent: the deck stops; acknowledge with F9 when safe")
 
-    def start_inspection(self, vehicle_id: str, vehicle_class: str, operator: str) -> None:
+    def start_inspection(
+        self, vehicle_id: str, vehicle_class: str, operator: str, vehicle: Mapping[str, str] | None = None
+    ) -> None:
         self._shown_result_for = None
-        self.submit_action(
-            "start",
-            self.session.inspection.start,
-            vehicle_id,
-            vehicle_class,
-            operator,
-            then=lambda: self.switch_to("deck"),
-        )
+        insp = self.session.inspection
+
+        def start() -> None:
+            insp.start(vehicle_id, vehicle_class, operator, vehicle=dict(vehicle or {}))
+
+        self.submit_action("start", start, then=lambda: self.switch_to("deck"))
 
     def submit_entries(self, entries: OperatorEntries) -> None:
-        self.submit_action("entries", self.session.inspection.submit_entries, entries, then=self.show_result)
+        def refused(exc: BaseException) -> None:
+            # an entry the analysis cannot use: shown beside its field; the measurements are kept
+            fid = getattr(exc, "field", None)
+            screen = self.get_screen("vehicle", VehicleScreen)
+            msg = str(getattr(exc, "user_message", exc))
+            if fid and screen.is_mounted:
+                screen.show_errors({fid: msg})
+            if self.screen.name != "vehicle":
+                self.switch_to("vehicle")
+
+        self.submit_action(
+            "entries", self.session.inspection.submit_entries, entries, then=self.show_result, on_error=refused
+        )
 
     def action_print_ticket(self) -> None:
         view = self.session.inspection.snapshot()
@@ -302,8 +489,15 @@ class StationConsole(App[None]):
 
         self.submit_action("save", job)
 
-    def action_new_inspection(self) -> None:
+    def action_new_inspection(self, keep: bool = False) -> None:
+        """A new inspection: the Vehicle screen blank (``keep``: the same vehicle again, entries copied)."""
+        screen = self.get_screen("vehicle", VehicleScreen)
+        if screen.is_mounted:
+            screen.clear_form(keep)
         self.switch_to("vehicle")
+
+    def action_same_vehicle(self) -> None:
+        self.action_new_inspection(keep=True)
 
     # --- training (simulated deck) ------------------------------------------------------------
     def _next_group_index(self) -> int:
@@ -323,6 +517,24 @@ class StationConsole(App[None]):
 
     def action_sim_stop(self) -> None:
         self.set_message(self.session.stop_vehicle())
+
+
+def make_deck_safe(insp: Any, timeout_s: float) -> None:
+    """Abort a running inspection and wait (host time, polling) until the deck is level with the drive off.
+
+    A latched trip is aborted where the deck stands (the reaction already made it safe); a tilted deck is lowered
+    by the abort. If it does not come down within ``timeout_s`` the drive is stopped and disabled (brake holds)."""
+    view = insp.snapshot()
+    if view.state not in QUIT_SAFE_STATES:
+        try:
+            insp.abort("console closed by the operator")
+        except Exception as exc:  # noqa: BLE001 - fall back to the stop below
+            log.warning("abort on quit refused: %s", getattr(exc, "user_message", exc))
+    end = time.monotonic() + timeout_s
+    while insp.snapshot().state in QUIT_WAIT_STATES and time.monotonic() < end:
+        time.sleep(0.05)
+    if insp.snapshot().state in QUIT_WAIT_STATES:
+        insp.estop("console quit: the deck did not come down in time")
 
 
 def _load_catalogs() -> tuple[Any, Any]:
@@ -350,11 +562,16 @@ def make_app(
     refresh_hz: float = 15.0,
 ) -> StationConsole:
     """Build the station session (devices open) and the console over it; the console closes it on exit."""
-    session = build_session(
-        config, sim=sim, db=db, scenario=scenario, time_scale=time_scale, ticket_dir=ticket_dir, data_dir=data_dir
-    )
+
+    def build(name: str | None) -> ConsoleSession:
+        return build_session(
+            config, sim=sim, db=db, scenario=name, time_scale=time_scale, ticket_dir=ticket_dir, data_dir=data_dir
+        )
+
+    session = build(scenario)
     try:
-        return StationConsole(session, refresh_hz=refresh_hz, owns_session=True)
+        rebuild = build if session.is_sim else None
+        return StationConsole(session, refresh_hz=refresh_hz, owns_session=True, rebuild=rebuild)
     except BaseException:
         session.close()
         raise

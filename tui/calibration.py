@@ -1,21 +1,15 @@
-"""The Calibration screen (supervisor only): zero the load cells on the empty deck, span-calibrate one channel
-with a known weight, zero the inclinometer on a level deck. Each calibration is logged
-(LogRepository.add_calibration).
+"""The Calibration screen (supervisor only): zero the load cells on the empty deck, span one cell with a
+reference weight (kg), zero the inclinometer on a level deck (checked against the jack angle). The work is done
+by the station's calibration service (station.calibration.CalibrationService), which records each calibration
+in the log with who and when; this screen asks, unlocks and shows.
 
-The supervisor PIN is kept as a salted scrypt hash in ``<data dir>/supervisor-pin``; the first PIN entered
-when there is no file becomes the PIN. The console never talks to the devices: the calibrations go through
-the session's station-layer calibration service (``zero_loadcells() -> N``, ``span_loadcell(pad, known_n) ->
-factor``, ``zero_inclinometer() -> rad``), which may be missing from a build (the screen says so).
+The supervisor PIN (station.supervisor.PinStore: salted scrypt hash in the station's data directory, retry
+limit) is set with `station supervisor set-pin`; the console never sets it.
 """
 
 from __future__ import annotations
 
-import hashlib
-import hmac
-import json
 import math
-import os
-from pathlib import Path
 from typing import Any
 
 from textual import work
@@ -25,73 +19,36 @@ from textual.containers import Horizontal
 from textual.screen import Screen
 from textual.widgets import Input, Label, Static
 
+from model.units import DEG, G0
+from station.supervisor import MAX_TRIES, PinError, PinStore
+
 from .widgets import post_call
 
-PIN_FILE = "supervisor-pin"
 PADS = ("high_front", "high_rear", "low_front", "low_rear")
-_SCRYPT = {"n": 2**14, "r": 8, "p": 1}
 
-
-class PinError(ValueError):
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
-
-
-class PinStore:
-    """The supervisor PIN as a salted scrypt hash in a JSON file (mode 0600)."""
-
-    def __init__(self, data_dir: Path):
-        self.path = Path(data_dir) / PIN_FILE
-
-    @property
-    def is_set(self) -> bool:
-        return self.path.exists()
-
-    @staticmethod
-    def _hash(pin: str, salt: bytes) -> bytes:
-        return hashlib.scrypt(pin.encode("utf-8"), salt=salt, dklen=32, **_SCRYPT)
-
-    def set_pin(self, pin: str) -> None:
-        if not (pin.isdigit() and 4 <= len(pin) <= 12):
-            raise PinError("the PIN must be 4 to 12 digits")
-        salt = os.urandom(16)
-        data = {"scheme": "scrypt", **_SCRYPT, "salt": salt.hex(), "hash": self._hash(pin, salt).hex()}
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".tmp")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f)
-        tmp.replace(self.path)
-
-    def check(self, pin: str) -> bool:
-        """True when ``pin`` matches; PinError when the file is unreadable."""
-        try:
-            data = json.loads(self.path.read_text(encoding="utf-8"))
-            salt = bytes.fromhex(data["salt"])
-            want = bytes.fromhex(data["hash"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise PinError(f"the PIN file {self.path} is unreadable ({exc}); a supervisor must reset it") from None
-        return hmac.compare_digest(self._hash(pin, salt), want)
+__all__ = ["PADS", "CalibrationScreen", "PinError", "PinStore", "MAX_TRIES"]
 
 
 class CalibrationScreen(Screen[None]):
-    """Locked until the supervisor PIN is entered."""
+    """Locked until the supervisor's name and PIN are entered. No field has the focus at first: the screen
+    letters work until Tab enters the fields (Esc leaves them again)."""
 
     BINDINGS = [
         Binding("ctrl+o", "zero_cells", "zero the load cells", show=False),
-        Binding("ctrl+n", "span", "span one channel", show=False),
+        Binding("ctrl+n", "span", "span one cell", show=False),
         Binding("ctrl+t", "zero_incl", "zero the inclinometer", show=False),
         Binding("ctrl+l", "lock", "lock", show=False),
     ]
     HELP_TITLE = "Calibration"
+    AUTO_FOCUS = ""  # none ("" disables it; None would inherit the app's "*")
 
     def help_keys(self) -> list[tuple[str, str]]:
         return [
+            ("tab", "into the fields: name, PIN (Esc leaves them)"),
             ("enter", "in the PIN field: unlock"),
-            ("ctrl+o", "zero the four load cells (empty deck)"),
-            ("ctrl+n", "span the channel with the known weight entered"),
-            ("ctrl+t", "zero the inclinometer (level deck)"),
+            ("ctrl+o", "zero the four load cells (empty, level deck)"),
+            ("ctrl+n", "span the pad entered with the reference weight entered (kg)"),
+            ("ctrl+t", "zero the inclinometer (deck on the lower limit switch)"),
             ("ctrl+l", "lock the screen again"),
         ]
 
@@ -102,40 +59,71 @@ class CalibrationScreen(Screen[None]):
         self.unlocked = False
         self.supervisor = ""
 
+    def session_changed(self) -> None:
+        self.pins = PinStore(self.session.data_dir)
+        self.action_lock()
+
     def compose(self) -> ComposeResult:
-        yield Static("Calibration (supervisor)", classes="status")
+        yield Static("Calibration (supervisor)  Tab: fields, Esc: leave them, F1: help", classes="status")
+        yield Static("", id="cal-last")
         with Horizontal(classes="field-row"):
             yield Label("Supervisor", classes="field-label")
-            yield Input(placeholder="name", id="cal-name", classes="field-input")
+            yield Input(placeholder="name or badge", id="cal-name", classes="field-input")
         with Horizontal(classes="field-row"):
             yield Label("PIN", classes="field-label")
-            yield Input(password=True, id="cal-pin", classes="field-input")
+            yield Input(password=True, id="cal-pin", classes="field-input", restrict=r"[0-9]*", max_length=12)
             yield Static("", id="cal-pin-why", classes="field-why")
         with Horizontal(classes="field-row"):
             yield Label("Span pad", classes="field-label")
             yield Input(placeholder="high_front", id="cal-pad", classes="field-input")
             yield Static(", ".join(PADS), classes="field-why")
         with Horizontal(classes="field-row"):
-            yield Label("Known weight N", classes="field-label")
-            yield Input(placeholder="20000", id="cal-known", classes="field-input")
-            yield Static("the certified test weight on that pad, N", classes="field-why")
+            yield Label("Reference weight kg", classes="field-label")
+            yield Input(placeholder="2000", id="cal-known", classes="field-input", restrict=r"[0-9.,]*")
+            yield Static("the certified weight on that pad, kg", classes="field-why")
         yield Static("", id="cal-status")
         yield Static("", id="cal-log")
 
     def on_mount(self) -> None:
         self._lock_text()
 
+    def on_screen_resume(self) -> None:
+        self._lock_text()
+
+    def _last_text(self) -> str:
+        svc = self.session.calibration
+        if svc is None:
+            return "calibration: no station calibration service in this session"
+        try:
+            st = svc.status()
+        except Exception as exc:  # noqa: BLE001 - shown
+            return f"! calibration status unavailable: {getattr(exc, 'user_message', exc)}"
+        parts = [st.text()]
+        for k in ("zero", "span", "inclinometer-zero"):
+            t = st.latest.get(k)
+            parts.append(f"{k} {t:%Y-%m-%d %H:%M}" if t else f"{k} never")
+        return "; ".join(parts)[:160]
+
     def _lock_text(self) -> None:
-        why = "enter the PIN and press enter" if self.pins.is_set else "no PIN yet: the PIN you enter becomes it"
-        self.query_one("#cal-pin-why", Static).update(why)
-        self.query_one("#cal-status", Static).update(
-            "UNLOCKED: ctrl+o zero cells, ctrl+n span, ctrl+t zero inclinometer, ctrl+l lock"
-            if self.unlocked
-            else "LOCKED"
-        )
+        for w in self.query("#cal-pin-why").results(Static):
+            if self.unlocked:
+                w.update(f"unlocked for {self.supervisor}")
+            elif self.pins.is_set:
+                w.update("Tab to the name, then the PIN and Enter")
+            else:
+                w.update("no PIN set: `station supervisor set-pin`")
+        for w in self.query("#cal-status").results(Static):
+            w.update(
+                "UNLOCKED: ctrl+o zero cells, ctrl+n span, ctrl+t zero inclinometer, ctrl+l lock"
+                if self.unlocked
+                else "LOCKED: enter the supervisor's name and PIN"
+            )
+        for w in self.query("#cal-last").results(Static):
+            w.update(self._last_text())
 
     def set_status(self, text: str) -> None:
         self.query_one("#cal-log", Static).update(text)
+        self.query_one("#cal-last", Static).update(self._last_text())
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         if event.input.id == "cal-pin":
@@ -147,49 +135,55 @@ class CalibrationScreen(Screen[None]):
         if not name:
             why.update("! enter the supervisor's name first")
             return False
-        try:
-            if not self.pins.is_set:
-                self.pins.set_pin(pin)
-                ok = True
-            else:
-                ok = self.pins.check(pin)
-        except PinError as exc:
-            why.update(f"! {exc.user_message}")
-            return False
         self.query_one("#cal-pin", Input).value = ""
+        try:
+            ok = self.pins.check(pin)
+            left = self.pins.tries_left()
+        except PinError as exc:
+            why.update(f"! {exc.user_message}"[:60])
+            self.set_status(f"! {exc.user_message}")
+            return False
         if not ok:
-            why.update("! wrong PIN")
+            msg = f"wrong PIN: {left} tries left" if left < MAX_TRIES else "wrong PIN: locked for a while"
+            why.update(f"! {msg}")
             return False
         self.unlocked, self.supervisor = True, name
         self._lock_text()
-        why.update(f"unlocked for {name}")
         return True
 
     def action_lock(self) -> None:
         self.unlocked = False
+        self.supervisor = ""
         self._lock_text()
 
     def _ready(self) -> Any:
         if not self.unlocked:
-            self.set_status("! locked: enter the supervisor PIN first")
+            if not self.pins.is_set:
+                self.set_status(f"! locked: no supervisor PIN is set ({self.pins.path}): `station supervisor set-pin`")
+            else:
+                self.set_status("! locked: enter the supervisor's name and PIN first (Tab)")
             return None
         svc = self.session.calibration
         if svc is None:
-            self.set_status("! calibration is not available in this build (no station calibration service)")
+            self.set_status("! calibration is not available in this session (no station calibration service)")
             return None
         return svc
 
     def action_zero_cells(self) -> None:
         svc = self._ready()
         if svc is not None:
-            self.set_status("zeroing the load cells...")
-            self._run("zero", "all", lambda: float(svc.zero_loadcells()))
+            self.set_status("zeroing the load cells (empty deck)...")
+            self._run("zero", "load cells", lambda: _zero_text(svc.zero_loadcells(self.supervisor)))
 
     def action_zero_incl(self) -> None:
         svc = self._ready()
         if svc is not None:
-            self.set_status("zeroing the inclinometer...")
-            self._run("inclinometer-zero", "inclinometer", lambda: float(svc.zero_inclinometer()))
+            self.set_status("zeroing the inclinometer (level deck)...")
+            self._run(
+                "inclinometer zero",
+                "inclinometer",
+                lambda: f"offset {svc.zero_inclinometer(self.supervisor) / DEG:+.3f} deg; agrees with the jacks",
+            )
 
     def action_span(self) -> None:
         svc = self._ready()
@@ -200,23 +194,23 @@ class CalibrationScreen(Screen[None]):
             self.set_status(f"! span pad must be one of {', '.join(PADS)}")
             return
         try:
-            known = float(self.query_one("#cal-known", Input).value)
+            known_kg = float(self.query_one("#cal-known", Input).value.replace(",", "."))
         except ValueError:
-            known = math.nan
-        if not (math.isfinite(known) and known > 0):
-            self.set_status("! enter the known weight in N (a positive number)")
+            known_kg = math.nan
+        if not (math.isfinite(known_kg) and known_kg > 0):
+            self.set_status("! enter the reference weight in kg (a positive number)")
             return
-        self.set_status(f"span {pad} with {known:.0f} N...")
-        self._run("span", pad, lambda: float(svc.span_loadcell(pad, known)))
+        self.set_status(f"span {pad} with {known_kg:.1f} kg...")
+        self._run("span", pad, lambda: f"factor {svc.span_loadcell(pad, known_kg * G0, self.supervisor):.5f}")
 
     @work(thread=True, group="calibration")
     def _run(self, kind: str, channel: str, fn: Any) -> None:
         try:
-            value = fn()
-            repo = self.session.repo
-            if repo is not None:
-                repo.add_calibration(self.session.station_id, kind, channel, value, self.supervisor)
-            msg = f"{kind} {channel} done: {value:.6g} (logged)"
+            msg = f"{kind} {channel} done by {self.supervisor}: {fn()} (logged)"
         except Exception as exc:  # noqa: BLE001 - shown to the supervisor
-            msg = f"! {kind} {channel} failed: {getattr(exc, 'user_message', exc)}"
+            msg = f"! {kind} {channel} refused: {getattr(exc, 'user_message', exc)}"
         post_call(self.app, self.set_status, msg)
+
+
+def _zero_text(before: dict[str, float]) -> str:
+    return "removed " + ", ".join(f"{p} {n / G0:.0f} kg" for p, n in before.items())

@@ -35,6 +35,26 @@ def status_line(view: Any, station: str) -> str:
     return f"{station} | {view.step} ({view.state}) | vehicle {vid} {iid}"
 
 
+def fault_text(view: Any) -> str:
+    """The FAULT instruction: the trip, then what to do with the keys that do it."""
+    text = f"FAULT: {view.fault}"
+    keys = []
+    if any(a.name == "reset_drive_fault" and a.enabled for a in view.actions):
+        keys.append("F11 resets the drive once its cause is gone")
+    keys.append("F9 acknowledges when safe")
+    return f"{text}. {'; '.join(keys)}"
+
+
+def device_errors_line(view: Any) -> str:
+    """Explains the e<N> counters of the drive panel: the device's errors counted by its driver (CRC errors,
+    lost or bad frames, timeouts) since the console started, with the last one."""
+    bad = [h for h in view.health if h.errors]
+    if not bad:
+        return ""
+    h = max(bad, key=lambda d: d.errors)
+    return f"{h.name} e{h.errors} = errors its driver counted: {h.message or 'bad or lost frames, timeouts'}"
+
+
 class DeckScreen(Screen[None]):
     """The operator's main screen."""
 
@@ -73,16 +93,22 @@ class DeckScreen(Screen[None]):
     def show(self, view: Any, station: str, message: str = "") -> None:
         """Redraw from ``view`` (an InspectionView); ``message``: the last error or notice for the operator."""
         self.query_one("#deck-status", Panel).show(status_line(view, station))
-        text = view.instruction if not view.fault else f"FAULT: {view.fault}"
-        self.query_one("#deck-instruction", Panel).show(text)
+        text = view.instruction if not view.fault else fault_text(view)
+        instruction = self.query_one("#deck-instruction", Panel)
+        instruction.set_class(bool(view.fault), "fault")  # three lines: the whole instruction fits at 80x24
+        instruction.show(text)
         self.query_one("#deck-angle", Panel).show(render_angle(view, self.max_angle_rad, 22))
         self.query_one("#deck-loads", Panel).show(render_loads(view))
         self.query_one("#deck-drive", Panel).show(render_drive(view))
         strip = render_strip(view.strip_closed, self.strip_switches, 64)
         self.query_one("#deck-strip", Panel).show(strip + "\n" + render_axles(view.axles, 2))
-        self.query_one("#deck-events", Panel).show(render_events(view.events, 3))
+        events = self.query_one("#deck-events", Panel)
+        rows = max(1, events.content_region.height or 1)
+        events.show(render_events(view.events, rows, max(40, events.content_region.width or 80)))
         reasons = disabled_reasons(view)
         line = message or ("disabled: " + reasons[0] if reasons else "")
+        if not line:
+            line = device_errors_line(view)
         if not line and getattr(getattr(self.app, "session", None), "is_sim", False):
             line = "simulated deck: g next group onto the scale, f forward, s stop; F1 help"
         self.query_one("#deck-reasons", Panel).show(line[:200])

@@ -19,6 +19,7 @@ ACTION_KEYS: dict[str, str] = {
     "abort": "f8",
     "acknowledge_fault": "f9",
     "confirm_lowering": "f10",
+    "reset_drive_fault": "f11",
 }
 
 SCREEN_KEYS: dict[str, tuple[str, str]] = {
@@ -34,7 +35,8 @@ GLOBAL_HELP: tuple[tuple[str, str], ...] = (
     ("F12", "E-STOP: stop the deck now (any screen)"),
     ("F1", "this help"),
     *((k, v[1]) for k, v in SCREEN_KEYS.items()),
-    ("ctrl+q", "quit the console (the drive is left disabled)"),
+    ("Esc", "leave a text field (then letters switch screens)"),
+    ("ctrl+q", "quit (asks first during an inspection: aborts it, lowers the deck, drive off)"),
 )
 
 ACTION_HELP: dict[str, str] = {
@@ -47,6 +49,7 @@ ACTION_HELP: dict[str, str] = {
     "abort": "abort the inspection (asks the reason)",
     "acknowledge_fault": "acknowledge a latched safety fault",
     "confirm_lowering": "confirm lowering a deck found tilted (recovery)",
+    "reset_drive_fault": "reset the drive fault (CiA 402) once its cause is gone",
 }
 
 SIM_KEYS: tuple[tuple[str, str], ...] = (

@@ -40,8 +40,25 @@ def render_summary(r: Mapping[str, Any]) -> str:
         f"threshold {_g(r.get('threshold_g')):.3f} g  95% [{_g(iv[0]):.3f}, {_g(iv[1]):.3f}] g"
         f"  limit {_g(r.get('limit_g')):.2f} g ({r.get('vehicle_class', '')})"
     )
+    lines.append(verdict_words(r))
     lines.append(f"limit source: {str(r.get('limit_source', ''))[:62]}")
     return "\n".join(lines)
+
+
+def verdict_words(r: Mapping[str, Any]) -> str:
+    """The verdict in words: which bound of the 95% interval against the limit decided it."""
+    iv = r.get("interval_g") or [math.nan, math.nan]
+    lo, hi, lim = _g(iv[0]), _g(iv[1]), _g(r.get("limit_g"))
+    v = str(r.get("verdict", "")).upper()
+    if v == "PASS":
+        return f"lower 95% bound {lo:.3f} g reaches the limit {lim:.2f} g: PASS"
+    if v == "FAIL" and math.isfinite(hi):
+        return f"upper 95% bound {hi:.3f} g is below the limit {lim:.2f} g: FAIL"
+    if v == "FAIL":
+        return f"FAIL on the deck's own measurement (limit {lim:.2f} g): {r.get('reason') or ''}"[:160]
+    if v == "REFER":
+        return f"the 95% interval {lo:.3f}..{hi:.3f} g holds the limit {lim:.2f} g: REFER to a tilt-table test"
+    return f"verdict {v}"
 
 
 def render_bar(r: Mapping[str, Any], width: int = 70) -> str:
@@ -52,8 +69,17 @@ def render_bar(r: Mapping[str, Any], width: int = 70) -> str:
     return bar + "\n * threshold  = 95% interval  | limit"
 
 
+CG_LEGEND = (
+    "apparent: the CG height the tilt shows if the group were rigid\n"
+    "+-se: its standard error (1 sigma)\n"
+    "model: the height the roll model needs to match the tilt (springs, tyres)\n"
+    "rigid body NO: the load transfer was not straight in tan(angle): the body\n"
+    "  rolled on its springs, so the apparent height misleads; the model counts"
+)
+
+
 def render_cg(r: Mapping[str, Any]) -> str:
-    """CG height per tilted group: apparent (+- 1 se) and model-consistent, m."""
+    """CG height per tilted group: apparent (+- 1 se) and model-consistent, m; a legend says what they mean."""
     rows = ["CG height m     apparent    +-se   model   rigid body"]
     for c in r.get("cg") or []:
         model = c.get("model_z_m")
@@ -61,6 +87,10 @@ def render_cg(r: Mapping[str, Any]) -> str:
             f"{str(c.get('group', ''))[:14]:14s} {_g(c.get('apparent_z_m')):8.3f} {_g(c.get('apparent_se_m')):7.3f}"
             f" {'   -   ' if model is None else f'{_g(model):7.3f}'}   {'ok' if c.get('rigid_body_ok') else 'NO'}"
         )
+        why = str(c.get("rigid_body_reason") or "")
+        if not c.get("rigid_body_ok") and why:
+            rows.append(f"  NO because: {why}"[:78])
+    rows.append(CG_LEGEND)
     return "\n".join(rows)
 
 
@@ -121,6 +151,7 @@ class ResultScreen(Screen[None]):
         Binding("p", "app.print_ticket", "print ticket", show=False),
         Binding("s", "app.save_record", "save the recording (JSON)", show=False),
         Binding("n", "app.new_inspection", "new inspection", show=False),
+        Binding("a", "app.same_vehicle", "same vehicle again", show=False),
         Binding("tab", "next_plot", "next group's plot", show=False),
     ]
     HELP_TITLE = "Result"
@@ -129,7 +160,8 @@ class ResultScreen(Screen[None]):
         return [
             ("p", "print the ticket again"),
             ("s", "save the recording as JSON (for station replay)"),
-            ("n", "new inspection (to the Vehicle screen)"),
+            ("n", "new inspection: the Vehicle screen, blank"),
+            ("a", "same vehicle again: the Vehicle screen with its entries copied"),
             ("tab", "show the next group's tilt plot"),
             ("up/down", "scroll"),
         ]
@@ -141,7 +173,7 @@ class ResultScreen(Screen[None]):
         self._message = ""
 
     def compose(self) -> ComposeResult:
-        yield Static("Result  (p print, s save, n new inspection, F1 help)", classes="status")
+        yield Static("Result  (p print, s save, n new, a same vehicle again, F1 help)", classes="status")
         with VerticalScroll(id="result-body"):
             yield Static("", id="result-summary")
             yield Static("", id="result-bar")

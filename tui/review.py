@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from collections.abc import Sequence
 from datetime import datetime, timedelta
 from pathlib import Path
@@ -91,8 +92,10 @@ def render_detail(d: Any) -> str:
             lines.append(f"threshold {th:.3f} g, verdict {a.get('verdict', '')}")
     lines.append(f"seal {s.seal_hash[:16]}..." if s.seal_hash else "not sealed")
     lines.append("events:")
-    for e in d.events[-8:]:
-        lines.append(f"  {e.at:%H:%M:%S} {e.kind[:10]:10s} {e.message[:52]}")
+    for e in d.events[-8:]:  # wrapped, not cut: the whole message reads at 80 columns
+        lines += textwrap.wrap(
+            e.message, 76, initial_indent=f"  {e.at:%H:%M:%S} {e.kind[:10]:10s} ", subsequent_indent=" " * 22
+        ) or [f"  {e.at:%H:%M:%S} {e.kind[:10]}"]
     return "\n".join(lines)
 
 
@@ -106,6 +109,7 @@ class ReviewScreen(Screen[None]):
         Binding("ctrl+g", "seal_check", "check the seals", show=False),
     ]
     HELP_TITLE = "Log review"
+    AUTO_FOCUS = "#review-table"
 
     def help_keys(self) -> list[tuple[str, str]]:
         return [
@@ -128,7 +132,7 @@ class ReviewScreen(Screen[None]):
         yield Static("Log review  (ctrl+r reprint, ctrl+o export, ctrl+g seals)", classes="status")
         with Horizontal(id="review-filters"):
             yield Input(placeholder="since YYYY-MM-DD|7d", id="f-since")
-            yield Input(placeholder="plate", id="f-plate")
+            yield Input(placeholder="plate (tractor/trailer)", id="f-plate")
             yield Input(placeholder="verdict", id="f-verdict")
         table: DataTable[str] = DataTable(id="review-table", cursor_type="row", zebra_stripes=False)
         yield table

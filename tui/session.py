@@ -144,7 +144,9 @@ class InspectionLike(Protocol):
 
     def snapshot(self) -> Any: ...
 
-    def start(self, vehicle_id: str, vehicle_class: str, operator: str) -> None: ...
+    def start(
+        self, vehicle_id: str, vehicle_class: str, operator: str, *, vehicle: Mapping[str, str] | None = None
+    ) -> None: ...
 
     def weigh(self) -> None: ...
 
@@ -165,6 +167,8 @@ class InspectionLike(Protocol):
     def estop(self, source: str = "console key") -> None: ...
 
     def acknowledge_fault(self) -> None: ...
+
+    def reset_drive_fault(self) -> None: ...
 
     def submit_entries(self, entries: OperatorEntries) -> None: ...
 
@@ -290,7 +294,7 @@ def build_session(
     from station.config import load_station_config
     from station.deck_port import HardwareDeckPort, SimVehicleMover
     from station.hardware import build_hardware, build_sim_deck
-    from station.inspection import Inspection, LogSampleSink, RepositoryLog
+    from station.inspection import Inspection, LogSampleSink, RepositoryLog, entries_problem
     from station.log.repository import LogRepository
     from station.log.writer import SampleWriter
 
@@ -345,9 +349,25 @@ def build_session(
             clock=hw.clock.now_s,
             ticket_writer=log_store.ticket_writer,
             analyse=analyse,
+            entries_check=entries_problem,
         )
         insp.open()
         closers.append(insp.close)
+        from station.calibration import CalibrationService
+
+        calibration = CalibrationService(
+            hw,
+            port,
+            insp,
+            repo,
+            cfg.station.id,
+            interval_days=cfg.calibration.interval_days,
+            policy=cfg.calibration.overdue,
+            full_scale_n=cfg.loadcells.full_scale_n,
+            level_tol_rad=insp.config.safety.level_tol_rad,
+        )
+        insp.start_checks.append(calibration.start_refusal)
+        log_store.ticket_extras = lambda: headless.ticket_extras(cfg, repo)
         mover = None
         if deck is not None and getattr(deck.world, "vehicle", None) is not None:
             speed = float(getattr(session_scenario, "approach_speed_mps", 1.0))
@@ -365,11 +385,11 @@ def build_session(
             vehicle_classes={k: (v.threshold_g, v.source) for k, v in cfg.thresholds.items()},
             repo=repo,
             ticket_dir=tdir,
-            data_dir=Path(data_dir) if data_dir is not None else _data_dir(db or cfg.log.url),
+            data_dir=Path(data_dir) if data_dir is not None else station_data_dir(cfg.station.data_dir),
             sim_deck=deck,
             mover=mover,
             scenario=session_scenario,
-            calibration=getattr(insp, "calibration", None),
+            calibration=calibration,
             max_angle_rad=d.max_angle_rad,
             strip_switches=cfg.strip.switches,
             closers=closers,
@@ -400,10 +420,7 @@ def _load_scenario(name: str) -> Any:
     return importlib.import_module("sim.scenarios").load_scenario(name)
 
 
-def _data_dir(db: str) -> Path:
-    """The folder of the SQLite log file (the PIN file lives beside it); '.' for other databases."""
-    if db.startswith("sqlite:///"):
-        return Path(db[len("sqlite:///") :]).resolve().parent
-    if "://" in db:
-        return Path(".").resolve()
-    return Path(db).resolve().parent
+def station_data_dir(configured: str) -> Path:
+    from station.supervisor import station_data_dir as find
+
+    return find(configured)

@@ -1,22 +1,22 @@
-"""The Training screen (simulated deck only): the scenario, driving the vehicle from the keyboard, the
-instructor's fault panel (sim/faults.py kinds, injected live) and, afterwards, the trainee's measurements
-against the scenario's truth. Loads in kN, lengths in m.
+"""The Training screen (simulated deck only): the scenario and its vehicle data sheet (tyres, suspensions, ratings:
+what the trainee enters), choosing another scenario (``o``), the instructor's fault panel (sim/faults.py kinds,
+injected live) with the faults active now, and the debrief: the trainee's loads, tracks, CG height and
+threshold against the scenario's truth. Loads in kg, lengths in m, thresholds in g.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from typing import Any
 
 from textual.app import ComposeResult
 from textual.binding import Binding
-from textual.containers import Horizontal
+from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import OptionList, Static
 from textual.widgets.option_list import Option
-
-from model.units import G0
 
 from .keys import SIM_KEYS
 
@@ -34,23 +34,71 @@ FAULTS: tuple[tuple[str, str], ...] = (
     ("loadcell_noisy", "low_rear"),
     ("serial_crc_errors", "loadcells"),
 )
+SHORT = {"front": "front", "tractor_rear": "tractor", "trailer": "trailer"}
 
 
-def compare_with_truth(view: Any, truth: Mapping[str, Any] | None, verdict: str | None) -> str:
-    """The trainee's group loads (kN) and tracks (m) against the scenario's truth, and the verdicts."""
+def data_sheet(scenario: Any) -> str:
+    """The scenario vehicle's data sheet: what the trainee reads off the vehicle and enters."""
+    if scenario is None:
+        return "no vehicle (empty deck): o chooses a scenario"
+    e = scenario.entries
+    lines = [f"{scenario.name}: {scenario.title}"[:38], "data sheet (enter these):"]
+    for g in ("front", "tractor_rear", "trailer"):
+        tyre = e.tyres.get(g, "-")
+        susp = e.suspensions.get(g, "")
+        rating = e.axle_rating_kg.get(g)
+        extra = f" {susp}" + (f" {rating:.0f}kg" if rating else "") if susp else ""
+        lines.append(f" {SHORT[g]:8s}{tyre}{extra}"[:38])
+    sp = ", ".join(f"{SHORT[g]} {v:g}" for g, v in e.spring_spacing_m.items())
+    lines.append(f" spacing m: {sp or 'typical'}"[:38])
+    cap = e.front_axle_capacity_kg
+    lines.append(f" front capacity {cap:.0f} kg" if cap else " front capacity -")
+    return "\n".join(lines)
+
+
+def active_faults(session: Any) -> str:
+    deck = getattr(session, "sim_deck", None)
+    faults = getattr(deck, "faults", None)
+    if faults is None:
+        return "faults: -"
+    t = getattr(faults, "t_s", 0.0)
+    active = [f"{f.kind.value}@{f.target}" for f in faults.all() if f.active_at(t)]
+    return ("active faults: " + ", ".join(active)) if active else "active faults: none"
+
+
+def compare_with_truth(
+    view: Any,
+    truth: Mapping[str, Any] | None,
+    verdict: str | None,
+    result: Mapping[str, Any] | None = None,
+    true_threshold_g: float | None = None,
+) -> str:
+    """The trainee's group loads (kg) and tracks (m) against the scenario's truth; after the analysis, the
+    threshold and the trailer CG height against the true ones, and the verdicts (the debrief)."""
     if not truth:
-        return "no scenario truth (start the console with --sim --scenario NAME)"
+        return "no scenario truth (o chooses a scenario)"
     loads = truth.get("group_loads_kg") or {}
     axles = truth.get("axles") or {}
-    lines = ["group        measured kN  true kN   err %  track m (true)"]
+    lines = ["group      measured kg   true kg  err %  track m (true)"]
     for g in view.groups:
-        true_n = float(loads.get(g.name, math.nan)) * G0
+        true_kg = float(loads.get(g.name, math.nan))
         meas = g.load_n
-        err = "   -  " if meas is None or not true_n else f"{(meas - true_n) / true_n * 100:+6.2f}"
+        meas_kg = None if meas is None else meas / 9.80665
+        err = "   -  " if meas_kg is None or not true_kg else f"{(meas_kg - true_kg) / true_kg * 100:+6.2f}"
         ta = axles.get(g.name) or []
         true_track = f"{ta[0]['track_m']:.3f}" if ta else "-"
-        m = "-" if meas is None else f"{meas / 1000:.1f}"
-        lines.append(f"{g.name:12s} {m:>11s} {true_n / 1000:8.1f} {err:>7s}  ({true_track})")
+        m = "-" if meas_kg is None else f"{meas_kg:,.0f}"
+        lines.append(f"{g.name:12s} {m:>9s} {true_kg:9,.0f} {err:>7s}  ({true_track})")
+    r = result or {}
+    veh = truth.get("vehicle") or {}
+    zs3 = veh.get("ZS3")
+    th = r.get("threshold_g")
+    model_z = next((c.get("model_z_m") for c in r.get("cg") or [] if c.get("group") == "trailer"), None)
+    if isinstance(th, (int, float)) or model_z is not None:
+        tt = "-" if true_threshold_g is None else f"{true_threshold_g:.3f}"
+        lines.append(f"threshold g: trainee {th if th is None else f'{th:.3f}'}, true {tt}")
+        zt = "-" if not isinstance(zs3, (int, float)) else f"{zs3:.2f}"
+        lines.append(f"trailer CG m: model {'-' if model_z is None else f'{model_z:.2f}'}, true {zt}")
     lines.append(f"verdict: trainee {verdict or '-'}, expected {truth.get('expected_verdict') or '-'}")
     return "\n".join(lines)
 
@@ -63,34 +111,90 @@ class TrainingScreen(Screen[None]):
         Binding("f", "app.sim_forward", "drive forward", show=False),
         Binding("s", "app.sim_stop", "stop the vehicle", show=False),
         Binding("x", "clear_faults", "clear all faults", show=False),
+        Binding("o", "app.pick_scenario", "choose the scenario", show=False),
     ]
     HELP_TITLE = "Training"
+    AUTO_FOCUS = "#training-faults"
 
     def help_keys(self) -> list[tuple[str, str]]:
-        return [*SIM_KEYS, ("enter", "inject the highlighted fault"), ("x", "clear every injected fault")]
+        return [
+            *SIM_KEYS,
+            ("o", "choose the scenario (the vehicle on the simulated deck)"),
+            ("up/down", "highlight a fault; enter injects it"),
+            ("x", "clear every injected fault (the cause is gone)"),
+        ]
 
     def __init__(self, session: Any) -> None:
         super().__init__(name="training")
         self.session = session
+        self._truth_for: object = None
+        self._truth: dict[str, Any] | None = None
+        self._true_threshold: float | None = None
 
     def compose(self) -> ComposeResult:
-        sc = self.session.scenario
-        title = f"scenario {sc.name}: {sc.title}" if sc is not None else "no scenario (empty deck)"
-        if not self.session.is_sim:
-            title = "Training needs the simulated deck: start the console with --sim"
-        yield Static(f"Training  {title}"[:80], classes="status")
+        yield Static(self._title(), id="training-title", classes="status")
         with Horizontal(id="training-top"):
             yield OptionList(*(Option(f"{k} @ {t}", id=f"{k}:{t}") for k, t in FAULTS), id="training-faults")
-            yield Static("g next group, f forward, s stop\nenter inject fault, x clear", id="training-help")
+            with Vertical(id="training-side"):
+                yield Static("", id="training-sheet")
+                yield Static("g next group  f fwd  s stop\nenter inject  x clear  o scenario", id="training-help")
+        yield Static("", id="training-active")
         yield Static("", id="training-compare")
         yield Static("", id="training-message", classes="reasons")
+
+    def _title(self) -> str:
+        sc = self.session.scenario
+        if not self.session.is_sim:
+            return "Training needs the simulated deck: start the console with --sim"
+        title = f"scenario {sc.name}: {sc.title}" if sc is not None else "no scenario (empty deck): o chooses one"
+        return f"Training  {title}"[:80]
+
+    def on_mount(self) -> None:
+        self.session_changed()
+
+    def on_screen_resume(self) -> None:
+        ol = self.query_one("#training-faults", OptionList)
+        if ol.highlighted is None:
+            ol.highlighted = 0
+        ol.focus()
+
+    def session_changed(self) -> None:
+        """A new session (another scenario): title, data sheet and truth follow it."""
+        self._truth_for = None
+        self._true_threshold = None
+        for w in self.query("#training-title").results(Static):
+            w.update(self._title())
+        for w in self.query("#training-sheet").results(Static):
+            w.update(data_sheet(self.session.scenario))
 
     def set_message(self, text: str) -> None:
         self.query_one("#training-message", Static).update(text[:160])
 
+    def _truth_now(self) -> dict[str, Any] | None:
+        sc = self.session.scenario
+        if self._truth_for is not sc:
+            self._truth_for = sc
+            self._truth = self.session.truth()
+            self._true_threshold = None
+            solve = getattr(sc, "true_threshold_g", None)
+            if callable(solve):  # the true vehicle solved once, off the screen's thread
+
+                def work() -> None:
+                    try:
+                        self._true_threshold = float(solve())
+                    except Exception:  # noqa: BLE001 - the debrief shows '-' then
+                        self._true_threshold = None
+
+                threading.Thread(target=work, name="training-truth", daemon=True).start()
+        return self._truth
+
     def show(self, view: Any) -> None:
-        truth = self.session.truth()
-        self.query_one("#training-compare", Static).update(compare_with_truth(view, truth, view.verdict))
+        truth = self._truth_now()
+        result = self.session.result_dict() if view.verdict else None
+        self.query_one("#training-compare", Static).update(
+            compare_with_truth(view, truth, view.verdict, result, self._true_threshold)
+        )
+        self.query_one("#training-active", Static).update(active_faults(self.session)[:80])
 
     def on_option_list_option_selected(self, event: OptionList.OptionSelected) -> None:
         if not self.session.is_sim:

@@ -39,10 +39,36 @@ class FieldSpec:
 
 
 IDENTITY_FIELDS = (
-    FieldSpec("vehicle_id", "Vehicle id", "plate/permit/id: ticket and log", "e.g. ABC123"),
+    FieldSpec("vehicle_id", "Tractor plate", "plate or permit: ticket, log", "e.g. ABC123"),
     FieldSpec("vehicle_class", "Vehicle class", "sets the threshold", "general"),
-    FieldSpec("operator", "Operator", "your name: on the record", ""),
+    FieldSpec("operator", "Operator", "name or badge: on the ticket", ""),
+    FieldSpec("trailer_plate", "Trailer plate", "optional: ticket, log", "e.g. T4567"),
+    FieldSpec("units", "Unit numbers", "optional: tractor,trailer", "e.g. 412,T88"),
 )
+
+
+def normalise_plate(text: str) -> str:
+    """A plate as the log keeps it: capitals, no spaces ('ab 123 c' -> 'AB123C')."""
+    return "".join(text.split()).upper()
+
+
+def vehicle_details(values: Mapping[str, str]) -> dict[str, str]:
+    """The plates (normalised) and unit numbers for Inspection.start(vehicle=...)."""
+    out = {"plate": normalise_plate(values.get("vehicle_id", ""))}
+    trailer = normalise_plate(values.get("trailer_plate", ""))
+    if trailer:
+        out["trailer_plate"] = trailer
+    units = [u.strip() for u in values.get("units", "").split(",")]
+    for key, u in zip(("tractor_unit", "trailer_unit"), units, strict=False):
+        if u:
+            out[key] = u
+    return out
+
+
+# number fields take digits, a decimal point or comma (leaf dims: several, comma separated): a screen letter
+# typed by mistake never lands in them
+NUMERIC_FIELDS = ("spacing_", "rating_", "front_capacity", "leaf_")
+NUMERIC_RESTRICT = r"[0-9.,\s]*"
 
 
 def tyre_field(g: str) -> FieldSpec:
@@ -54,9 +80,9 @@ def entry_fields() -> list[FieldSpec]:
     out = [tyre_field(g) for g in TYRE_GROUPS]
     for g in REAR_GROUPS:
         out.append(FieldSpec(f"susp_{g}", f"Suspension {SHORT[g]}", "sets spring rate, roll stiffness"))
-        out.append(FieldSpec(f"spacing_{g}", f"Spring sp. {SHORT[g]} m", "taped, m; blank: catalogue"))
-        out.append(FieldSpec(f"rating_{g}", f"Rating {SHORT[g]} kg", "kg per axle; blank: catalogue"))
-        out.append(FieldSpec(f"leaf_{g}", f"Leaf springs {SHORT[g]}", "unknown susp: span,width,thick m,n"))
+        out.append(FieldSpec(f"spacing_{g}", f"Spring sp. {SHORT[g]} m", "taped c-c, m; blank: typical"))
+        out.append(FieldSpec(f"rating_{g}", f"Rating {SHORT[g]} kg", "kg per axle, from the plate"))
+        out.append(FieldSpec(f"leaf_{g}", f"Leaf springs {SHORT[g]}", "unknown susp: span,width,thick,n"))
     out.append(FieldSpec("front_capacity", "Front axle capac. kg", "kg: sets the front spring rate", "e.g. 5443"))
     return out
 
@@ -69,11 +95,11 @@ def tyre_note(props: Any) -> str:
 def check_identity(values: Mapping[str, str], classes: Sequence[str]) -> tuple[tuple[str, str, str], dict[str, str]]:
     """(vehicle id, class, operator) and the errors by field id."""
     errors: dict[str, str] = {}
-    vid = values.get("vehicle_id", "").strip()
+    vid = normalise_plate(values.get("vehicle_id", ""))
     vclass = values.get("vehicle_class", "").strip()
     op = values.get("operator", "").strip()
     if not vid:
-        errors["vehicle_id"] = "required: enter the plate, permit or other id"
+        errors["vehicle_id"] = "required: enter the tractor's plate (or the permit)"
     if vclass not in classes:
         errors["vehicle_class"] = f"unknown class {vclass!r}: use {', '.join(classes)}" if vclass else "required"
     if not op:
@@ -143,6 +169,9 @@ def check_entries(
             errors[f"susp_{g}"] = f"{s!r} does not fit the {GROUP_TEXT[g]} position"
         else:
             suspensions[g] = s
+            if not values.get(f"rating_{g}", "").strip():
+                # the catalogue curve is scaled to the axle's rating (model.estimate): no rating, no spring
+                errors[f"rating_{g}"] = "required for a listed suspension: kg per axle from the axle plate"
         for fid, lo, hi, unit, into in (
             (f"spacing_{g}", 0.3, 2.0, "m", spacing),
             (f"rating_{g}", 1000.0, 20000.0, "kg", rating),
@@ -204,8 +233,8 @@ class VehicleScreen(Screen[None]):
         self.tyre_lookup = tyre_lookup
 
     def compose(self) -> ComposeResult:
-        yield Static("Vehicle and entries  (ctrl+s: start / submit, F1: help)", classes="status")
-        with VerticalScroll(id="vehicle-form"):
+        yield Static("Vehicle and entries  (ctrl+s: start / submit, F1: help)", id="vehicle-status", classes="status")
+        with VerticalScroll(id="vehicle-form", can_focus=False):  # Tab goes from field to field, never to it
             for spec in IDENTITY_FIELDS:
                 yield from self._row(spec)
             yield Static("Operator entries (after the last group):", classes="section")
@@ -237,8 +266,49 @@ class VehicleScreen(Screen[None]):
                     id=spec.id,
                     suggester=suggester,
                     classes="field-input",
+                    restrict=NUMERIC_RESTRICT if spec.id.startswith(NUMERIC_FIELDS) else None,
                 )
             yield Static(why, id=f"{spec.id}-why", classes="field-why")
+
+    IDENTITY_IDS = tuple(f.id for f in IDENTITY_FIELDS)
+
+    def show_state(self, view: Any) -> None:
+        """Follow the inspection: the identification is locked once the inspection has started (a change
+        would not reach the record); the status line says the step."""
+        locked = view.state not in ("idle", "done", "aborted")
+        if view.state != getattr(self, "_shown_state", ""):
+            self.set_message("")  # a message is about the step it was given in
+            if view.state == "entries":
+                self.query_one("#tyre_front", Input).focus()  # the entries start at the first tyre
+        self._shown_state = view.state
+        for fid in self.IDENTITY_IDS:
+            for w in self.query(f"#{fid}").results(Input):
+                if w.disabled != locked:
+                    w.disabled = locked
+                    why = self.query_one(f"#{fid}-why", Static)
+                    if locked:
+                        why.update("locked: inspection started")
+                    elif fid != "vehicle_class":
+                        why.update(next(f.why for f in IDENTITY_FIELDS if f.id == fid))
+        vid = f"vehicle {view.vehicle_id}: " if view.vehicle_id and locked else ""
+        todo = "ctrl+s submits the entries" if view.state == "entries" else "ctrl+s starts the inspection"
+        if locked and view.state != "entries":
+            todo = "entries after the last group"
+        for status in self.query("#vehicle-status").results(Static):
+            status.update(f"Vehicle  {vid}{view.step}: {todo}  (Esc leaves a field, F1 help)"[:80])
+
+    def clear_form(self, keep: bool = False) -> None:
+        """A new inspection starts blank; ``keep``: the same vehicle again (entries copied on purpose)."""
+        if keep:
+            self.set_message("same vehicle again: identification and entries copied; check them, then ctrl+s")
+            return
+        for w in self.query(".field-input"):
+            if isinstance(w, Input):
+                w.value = "general" if w.id == "vehicle_class" and "general" in self.vehicle_classes else ""
+            elif isinstance(w, Select):
+                w.clear()
+        self.show_errors({})
+        self.set_message("new inspection: enter the plate and your name, then ctrl+s")
 
     def values(self) -> dict[str, str]:
         """Every field's current text (a Select gives its value, '' when blank)."""
@@ -257,6 +327,8 @@ class VehicleScreen(Screen[None]):
         specs = {s.id: s for s in (*IDENTITY_FIELDS, *entry_fields())}
         for fid, spec in specs.items():
             why = self.query_one(f"#{fid}-why", Static)
+            if fid in self.IDENTITY_IDS and self.query_one(f"#{fid}").disabled:
+                continue  # locked: its note says so
             if fid in errors:
                 why.update(f"! {errors[fid]}")
                 why.add_class("error")
@@ -276,8 +348,16 @@ class VehicleScreen(Screen[None]):
         self.query_one("#vehicle-message", Static).update(text)
 
     def on_input_changed(self, event: Input.Changed) -> None:
-        """Inline validation of a tyre code as it is typed (only once it looks complete)."""
+        """An edited field loses its old error (it is checked again at ctrl+s); a tyre code is checked as it is
+        typed (once it looks complete)."""
         fid = str(event.input.id)
+        why_w = self.query(f"#{fid}-why").results(Static)
+        for w in why_w:
+            if w.has_class("error"):
+                w.remove_class("error")
+                spec = next((f for f in (*IDENTITY_FIELDS, *entry_fields()) if f.id == fid), None)
+                if spec is not None and fid != "vehicle_class":
+                    w.update(spec.why)
         if not fid.startswith("tyre_"):
             return
         why = self.query_one(f"#{fid}-why", Static)
@@ -303,7 +383,7 @@ class VehicleScreen(Screen[None]):
             self.show_errors(errors)
             if not errors:
                 self.set_message(f"starting inspection of {ident[0]}")
-                app.start_inspection(*ident)
+                app.start_inspection(*ident, vehicle=vehicle_details(values))
             return
         if view.state != "entries":
             self.set_message(f"entries are submitted after the last group; now: {view.step}")

@@ -1,7 +1,7 @@
 """Small console widgets, drawn with plain ASCII so they read on a Linux text console.
 
 Each widget is a ``Static`` fed by a pure ``render_*`` function of the station's InspectionView (angles rad,
-loads N); the functions are tested on their own. Loads are shown in kN, angles in degrees (the operator's
+loads N); the functions are tested on their own. Loads are shown in kg, angles in degrees (the operator's
 units); the names of the inputs keep their SI units.
 """
 
@@ -16,7 +16,7 @@ from textual.app import RenderResult
 from textual.message import Message
 from textual.widget import Widget
 
-from model.units import DEG
+from model.units import DEG, G0
 
 GROUP_SHORT = {"front": "front", "tractor_rear": "tractor", "trailer": "trailer"}
 ACTION_LABELS = {
@@ -29,10 +29,19 @@ ACTION_LABELS = {
     "abort": "Abort",
     "acknowledge_fault": "Ack",
     "confirm_lowering": "Lower-OK",
+    "reset_drive_fault": "Reset",
 }
 
 
 _KIND_TAG = {"operator": "op", "transition": "step", "info": "info", "trip": "TRIP"}
+
+
+def kg(load_n: float | None, width: int = 6) -> str:
+    """A load in N as kg text (``width`` characters, thousands separated), '-' when unknown."""
+    if load_n is None or not math.isfinite(load_n):
+        return "-".rjust(width)
+    k = round(load_n / G0)
+    return f"{k if k != 0 else 0:,}".rjust(width)  # no "-0" for noise around zero
 
 
 def kn(load_n: float | None) -> str:
@@ -61,19 +70,20 @@ def render_angle(view: Any, max_angle_rad: float, width: int = 24) -> str:
 
 
 def render_loads(view: Any) -> str:
-    """The four cells, high/low sums (kN) and per-group weighed loads."""
+    """The four load cells (pad x fore/aft cell), the pad sums and the total, then each axle group's weighed
+    load: all in kg. The cells are named fore/aft, not front/rear, so they are not read as axle groups."""
     ld = view.loads
     lines = [
-        "kN     front  rear   sum",
-        f"high   {kn(ld.high_front_n)} {kn(ld.high_rear_n)} {kn(ld.high_n)}",
-        f"low    {kn(ld.low_front_n)} {kn(ld.low_rear_n)} {kn(ld.low_n)}",
+        "cells kg  fore    aft    pad",
+        f"high pad{kg(ld.high_front_n, 7)}{kg(ld.high_rear_n, 7)}{kg(ld.high_n, 7)}",
+        f"low pad {kg(ld.low_front_n, 7)}{kg(ld.low_rear_n, 7)}{kg(ld.low_n, 7)}",
     ]
     share = ld.high_share
-    # the high-side share means nothing on an empty scale (noise over noise): shown from 1 kN on the cells
+    # the high-side share means nothing on an empty scale (noise over noise): shown from 100 kg on the cells
     known = math.isfinite(share) and math.isfinite(ld.total_n) and abs(ld.total_n) >= 1000.0
-    lines.append(f"total  {kn(ld.total_n)} H/sum {share:4.2f}" if known else f"total  {kn(ld.total_n)}")
+    lines.append(f"on scale{kg(ld.total_n, 7)} kg" + (f"  high {share:4.2f}" if known else ""))
     for g in view.groups:
-        lines.append(f"{GROUP_SHORT.get(g.name, g.name):7s}{kn(g.load_n)} {g.status[:12]}")
+        lines.append(f"{GROUP_SHORT.get(g.name, g.name):8s}{kg(g.load_n, 7)} kg {g.status[:9]}")
     return "\n".join(lines)
 
 
@@ -131,8 +141,10 @@ def render_axles(axles: Sequence[Any], limit: int = 4) -> str:
 
 
 def render_actions(view: Any) -> Text:
-    """The e-stop key first (always there), then the step actions with their keys: enabled ones in reverse
-    video, disabled ones dimmed (their reasons are on the line above). The recovery key shows only when usable."""
+    """The e-stop key first (always there), then the step actions of this step with their keys: enabled ones in
+    reverse video, ones waiting for something dimmed (their reasons are on the line above). Actions that do not
+    belong to the step ("not possible while ...") are left out, so the recovery (F10) and drive reset (F11)
+    keys fit at 80 columns when they apply."""
     from .keys import ACTION_KEYS, ESTOP_KEY
 
     t = Text()
@@ -140,7 +152,7 @@ def render_actions(view: Any) -> Text:
     by_name = {a.name: a for a in view.actions}
     for name, key in ACTION_KEYS.items():
         a = by_name.get(name)
-        if a is None or (name == "confirm_lowering" and not a.enabled):
+        if a is None or (not a.enabled and (not a.reason or a.reason.startswith("not possible while"))):
             continue
         t.append(" ")
         t.append(f"{key.upper()} {ACTION_LABELS.get(name, name)}", style="bold reverse" if a.enabled else "dim")
@@ -156,9 +168,11 @@ def disabled_reasons(view: Any) -> list[str]:
     return out
 
 
-def render_events(events: Sequence[Any], n: int) -> str:
+def render_events(events: Sequence[Any], n: int, width: int = 80) -> str:
+    """The last ``n`` events, one line each (cut at ``width``: a wrapped line would push the newest out)."""
     # the text says what happened; the kind is only a tag: operator and transition lines already say so
     lines = [f"{e.t_s:8.1f} {_KIND_TAG.get(e.kind, e.kind[:4]):4s} {e.text}" for e in list(events)[-n:]]
+    lines = [ln if len(ln) <= width else ln[: width - 1] + "~" for ln in lines]
     return "\n".join(lines) or "(no events yet)"
 
 

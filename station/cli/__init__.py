@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "review": "station.cli.review",
     "verify-log": "station.cli.verify_log",
     "console": "station.cli.console",
+    "supervisor": "station.cli.supervisor",
 }
 
 EXIT_USER_ERROR = 2
@@ -81,12 +82,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("station: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (`station review show 5 | head`): stop quietly, as other command-line tools do
+        _silence_stdout()
+        return 0
     except Exception as exc:  # noqa: BLE001 - the CLI boundary: no tracebacks for bad input
         if _is_user_error(exc):
             msg = getattr(exc, "user_message", None) or str(exc)
             print(f"station {args.command}: error: {msg}", file=sys.stderr)
             return EXIT_USER_ERROR
         raise
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not raise the broken pipe again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ import csv
 import re
 from pathlib import Path
 
+from model.inputs import UserInputError, number, plain_text, read_text
 from model.suspensions import (
     KINDS,
     LOCAL_CATALOG_PATH,
@@ -22,10 +23,12 @@ from model.units import G0, IN_TO_M, LBF_TO_N
 HELP = "suspension and tyre catalogues: list, import-spring"
 
 
-class CatalogInputError(ValueError):
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
+AXLE_RATING_RANGE_KG = (500.0, 20_000.0)
+AUX_ROLL_MAX_NM_PER_RAD = 1.0e8
+
+
+class CatalogInputError(UserInputError):
+    """A curve file or an option of `station catalog` that cannot be used; the message says what to change."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,11 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _read_curve(path: Path, units: str) -> tuple[list[float], list[float]]:
     want = ("deflection_m", "force_n") if units == "SI" else ("deflection_in", "force_lb")
+    text = read_text(path, "spring curve", CatalogInputError)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise CatalogInputError(f"cannot read {path}: {exc.strerror}") from None
-    rows = [r for r in csv.reader(text.splitlines()) if r and not r[0].lstrip().startswith("#")]
+        rows = [r for r in csv.reader(text.splitlines()) if r and not r[0].lstrip().startswith("#")]
+    except csv.Error as exc:
+        raise CatalogInputError(f"{path}: not a CSV file ({exc})") from None
     if not rows:
         raise CatalogInputError(f"{path}: empty; expected a header {','.join(want)}")
     header = [h.strip().lower() for h in rows[0]]
@@ -70,7 +73,7 @@ def _read_curve(path: Path, units: str) -> tuple[list[float], list[float]]:
             d.append(float(r[i_d]))
             f.append(float(r[i_f]))
         except (ValueError, IndexError):
-            raise CatalogInputError(f"{path}, row {n}: expected two numbers, got {','.join(r)!r}") from None
+            raise CatalogInputError(f"{path}, row {n}: expected two numbers, got {','.join(r)[:60]!r}") from None
     if units == "US":
         d = [x * IN_TO_M for x in d]
         f = [x * LBF_TO_N for x in f]
@@ -104,8 +107,12 @@ def run(args: argparse.Namespace) -> int:
     bad = [p for p in positions if p not in POSITIONS]
     if bad or not positions:
         raise CatalogInputError(f"--positions: {','.join(bad) or 'empty'} not among {', '.join(POSITIONS)}")
-    if not args.rating_kg > 0:
-        raise CatalogInputError("--rating-kg must be a positive axle rating in kg")
+    number(args.rating_kg, "--rating-kg (axle rating)", CatalogInputError, lo=AXLE_RATING_RANGE_KG[0],
+           hi=AXLE_RATING_RANGE_KG[1], unit="kg")  # fmt: skip
+    number(args.aux_roll_stiffness, "--aux-roll-stiffness", CatalogInputError, lo=0.0, hi=AUX_ROLL_MAX_NM_PER_RAD,
+           unit="N.m/rad")  # fmt: skip
+    plain_text(args.name, "--name", CatalogInputError, max_len=120)
+    plain_text(args.source, "--source", CatalogInputError, max_len=300)
     d, f = _read_curve(Path(args.csv), args.units)
     try:
         validated_table(d, f, str(args.csv), static_load_n=args.rating_kg * G0 / 2.0)
@@ -140,17 +147,25 @@ def run(args: argparse.Namespace) -> int:
             f"aux_roll_stiffness_nm_per_rad = {args.aux_roll_stiffness:.6g}",
         ]
     header = "" if target.exists() else '# Station suspension curves (format: config/catalog/README.md)\nunits = "SI"\n'
-    old = target.read_text(encoding="utf-8") if target.exists() else ""
+    old = read_text(target, "suspension catalogue", CatalogInputError) if target.exists() else ""
     new = header + old + "\n".join(block) + "\n"
     tmp = target.with_suffix(target.suffix + ".tmp")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp.write_text(new, encoding="utf-8")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(new, encoding="utf-8")
+    except OSError as exc:
+        msg = f"cannot write {tmp}: {exc.strerror or exc}; choose a writable --catalog FILE"
+        raise CatalogInputError(msg) from None
     try:
         load_suspension_file(tmp)  # the file must still load before it replaces the old one
     except SuspensionError as exc:
         tmp.unlink()
         raise CatalogInputError(f"the new entry does not validate: {exc.user_message}") from None
-    tmp.replace(target)
+    try:
+        tmp.replace(target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise CatalogInputError(f"cannot write {target}: {exc.strerror or exc}") from None
     print(f"added suspension {ident!r} ({', '.join(positions)}) to {target}")
     return 0
 

@@ -32,5 +32,9 @@ def argv_of(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.ticket_dir is not None:
+        from station.cli.inspect import writable_dir
+
+        writable_dir(args.ticket_dir)
     entry = importlib.import_module("tui.__main__")  # by name: station must not import the console
     return int(entry.main(argv_of(args)))

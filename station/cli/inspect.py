@@ -13,18 +13,28 @@ import json
 import logging
 import math
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
 from model.units import DEG
-from station.errors import InputError
+from station.errors import InputError, StationError
 from station.hardware import SIM_HOST_FLOOR_S
 
 HELP = "run an inspection headless (on the simulated deck with --sim --scenario NAME --auto)"
+
+# exit status: what a script needs to tell apart (2 is a usage or input error, as for every station command)
+EXIT_VERDICT = 0  # PASS, FAIL or REFER: a ticket with a verdict was printed
+EXIT_NOT_ASSESSED = 3  # the inspection ended NOT ASSESSED (a ticket says why)
+EXIT_ABORTED = 4  # the inspection was aborted before a verdict (a step timed out, a fault, an interrupt)
+EXIT_CODES_HELP = (
+    "exit status: 0 a verdict (PASS/FAIL/REFER), 3 NOT ASSESSED, 4 aborted before a verdict, 2 bad input"
+)
 log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = EXIT_CODES_HELP
     p.add_argument("--sim", action="store_true", help="use the simulated deck")
     p.add_argument("--scenario", metavar="NAME", help="training scenario (config/scenarios/NAME.toml)")
     p.add_argument("--auto", action="store_true", help="drive the vehicle and type the scenario's entries")
@@ -44,6 +54,22 @@ def _scenario(deck: Any, name: str) -> Any:
     return mod.load_scenario(name)
 
 
+def writable_dir(path: str | Path, option: str = "--ticket-dir") -> Path:
+    """`path` as a folder the station can write tickets into (created if missing), else InputError: checked
+    before an inspection starts, not found out when its ticket cannot be written."""
+    p = Path(path)
+    hint = "give a folder the station may write, or fix its permissions"
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except (OSError, ValueError) as exc:
+        raise InputError(
+            f"{option} {str(p)[:200]!r}: cannot write there ({getattr(exc, 'strerror', None) or exc})", hint
+        ) from None
+    return p
+
+
 def run(args: argparse.Namespace) -> int:
     if not (args.sim and args.auto and args.scenario):
         raise InputError(
@@ -61,7 +87,15 @@ def run(args: argparse.Namespace) -> int:
                 f"station inspect: closed {len(ses.recovered)} inspection(s) left open: {ses.recovered}",
                 file=sys.stderr,
             )
-        summary = ses.run(step_timeout_s=args.timeout)
+        try:
+            summary = ses.run(step_timeout_s=args.timeout)
+        except StationError as exc:
+            try:
+                ses.inspection.abort(f"headless run stopped: {exc.user_message}")
+            except Exception:  # noqa: BLE001 - already safe or closed: the session close disables the drive
+                log.exception("abort after a failed headless run")
+            print(f"station inspect: aborted: {exc.user_message}", file=sys.stderr)
+            return EXIT_ABORTED
         scenario = ses.scenario
     out = _output(summary, scenario)
     if args.json:
@@ -74,7 +108,17 @@ def run(args: argparse.Namespace) -> int:
         for r in out["not_assessed"]:
             print(f"  not assessed: {r}")
         print(f"  ticket: {out['ticket_path']}")
-    return 0
+    return exit_status(out.get("verdict"))
+
+
+def exit_status(verdict: Any) -> int:
+    """EXIT_VERDICT for PASS/FAIL/REFER, EXIT_NOT_ASSESSED for not assessed, EXIT_ABORTED otherwise."""
+    v = str(verdict or "").upper().replace(" ", "_")
+    if v in ("PASS", "FAIL", "REFER"):
+        return EXIT_VERDICT
+    if v == "NOT_ASSESSED":
+        return EXIT_NOT_ASSESSED
+    return EXIT_ABORTED
 
 
 class SimSession:
@@ -105,8 +149,7 @@ class SimSession:
 
         cfg = sim_watchdog_floors(cfg, time_scale if time_scale is not None else cfg.hardware.time_scale)
         self.cfg = cfg
-        self.ticket_dir = Path(ticket_dir or "tickets")
-        self.ticket_dir.mkdir(parents=True, exist_ok=True)
+        self.ticket_dir = writable_dir(ticket_dir or "tickets")
         deck = build_sim_deck(cfg, time_scale=time_scale, scenario=scenario)
         if deck_angle_rad:
             _tilt_sim_deck(deck, deck_angle_rad)
@@ -128,6 +171,7 @@ class SimSession:
                 clock=hw.clock.now_s,
             )
             self.store = RepositoryLog(self.repo, cfg.station.id, str(self.ticket_dir), software_version=_version())
+            self.store.ticket_extras = lambda: ticket_extras(cfg, self.repo)
             self.recovered = self.store.recover_open()
             self.inspection = Inspection(
                 self.port,
@@ -150,8 +194,9 @@ class SimSession:
             self.close()
             raise
 
-    def run(self, step_timeout_s: float = 300.0) -> dict[str, Any]:
-        """The whole automatic inspection; the summary (see Inspection.result_summary)."""
+    def run(self, step_timeout_s: float = 300.0, repeat_tilts: dict[str, int] | None = None) -> dict[str, Any]:
+        """The whole automatic inspection; the summary (see Inspection.result_summary). ``repeat_tilts``: group
+        name -> how many times its tilt is repeated after a kept one."""
         from station.inspection import run_auto
 
         summary = run_auto(
@@ -161,6 +206,7 @@ class SimSession:
             vehicle_id=f"SIM-{self.scenario.name}",
             vehicle_class=self.scenario.vehicle_class,
             step_timeout_s=step_timeout_s,
+            repeat_tilts=repeat_tilts,
         )
         self.writer.flush()
         return summary
@@ -186,6 +232,15 @@ class SimSession:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def ticket_extras(cfg: Any, repo: Any) -> dict[str, Any]:
+    """Where the station is, its time zone and its last calibration, for the ticket."""
+    from station.calibration import calibration_status
+
+    c = cfg.calibration
+    st = calibration_status(repo, cfg.station.id, c.interval_days, c.overdue)
+    return {"location": cfg.station.location, "timezone": cfg.station.timezone, "last_calibration": st.text()}
 
 
 def _tilt_sim_deck(deck: Any, angle_rad: float) -> None:
@@ -245,6 +300,11 @@ def inspection_config_from(cfg: Any) -> Any:
             "software_version": _version(),
             # the limits this station applies, carried in the record so a replay judges by the same ones
             "thresholds": {k: {"threshold_g": th.threshold_g, "source": th.source} for k, th in cfg.thresholds.items()},
+            # the pads' own weight: the recorded loads exclude it at level (the port or the indicator removes it),
+            # so the analysis takes out its cos(theta) remainder during the tilt, as the replay does
+            "pad_tare_n": {"high": cfg.deck.pad_tare_high_n, "low": cfg.deck.pad_tare_low_n},
+            "indicator_zeroed_on_empty_deck": True,
+            "model": {"conventions": cfg.model.conventions},  # which roll-model conventions judge this record
         },
         safety=safety,
     )

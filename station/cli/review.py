@@ -33,6 +33,20 @@ def _db_parent() -> argparse.ArgumentParser:
     return p
 
 
+MAX_ID = 2**63 - 1  # SQLite INTEGER
+
+
+def inspection_id(text: str) -> int:
+    """An inspection number for argparse: a whole number 1..2**63-1 (a larger one cannot be in the log)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text[:30]!r} is not an inspection number") from None
+    if not 1 <= n <= MAX_ID:
+        raise argparse.ArgumentTypeError(f"{text[:30]} is not an inspection number (1 to {MAX_ID})")
+    return n
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     common = _db_parent()
     sub = parser.add_subparsers(dest="review_command", metavar="ACTION", required=True)
@@ -46,21 +60,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=[o.value for o in Outcome],
         help="only this outcome: " + ", ".join(o.value for o in Outcome),
     )
-    p.add_argument("--limit", type=int, default=None, help="at most this many")
+    p.add_argument("--limit", type=inspection_id, default=None, help="at most this many")
     p.add_argument("--json", action="store_true", help="print JSON")
     p = sub.add_parser("show", parents=[common], help="show one inspection in full")
-    p.add_argument("id", type=int, metavar="ID")
+    p.add_argument("id", type=inspection_id, metavar="ID")
     p.add_argument("--json", action="store_true", help="print JSON")
     p = sub.add_parser("export", parents=[common], help="export one inspection (json: the recording format)")
-    p.add_argument("id", type=int, metavar="ID")
+    p.add_argument("id", type=inspection_id, metavar="ID")
     p.add_argument("--format", choices=("json", "csv"), default="json", help="json (for station replay) or csv")
     p.add_argument("--out", metavar="FILE", help="write here instead of standard output")
     p = sub.add_parser("reprint", parents=[common], help="print the stored ticket of an inspection again")
-    p.add_argument("id", type=int, metavar="ID")
+    p.add_argument("id", type=inspection_id, metavar="ID")
     p.add_argument("--backend", choices=("file", "lp", "escpos"), default="file")
     p.add_argument("--dir", default="tickets", help="file backend: folder for the .txt and .pdf (default tickets)")
     p.add_argument("--printer", help="lp backend: CUPS printer name (default: the CUPS default)")
     p.add_argument("--device", help="escpos backend: usb:VID:PID, network:HOST[:PORT], serial:DEV[:BAUD], file:PATH")
+    p.add_argument("--who", metavar="NAME", help="who reprints (logged and printed on the reprint; default: login)")
 
 
 def parse_since(text: str, now: datetime | None = None) -> datetime:
@@ -69,7 +84,10 @@ def parse_since(text: str, now: datetime | None = None) -> datetime:
     m = re.fullmatch(r"\s*(\d+)\s*([dh])\s*", text)
     if m:
         n = int(m.group(1))
-        return now - (timedelta(days=n) if m.group(2) == "d" else timedelta(hours=n))
+        try:
+            return now - (timedelta(days=n) if m.group(2) == "d" else timedelta(hours=n))
+        except OverflowError:
+            raise InputError(f"--since {text.strip()[:30]} reaches before year 1", "give a shorter time") from None
     try:
         t = datetime.fromisoformat(text.strip())
     except ValueError:
@@ -116,7 +134,8 @@ def _show_text(d: InspectionDetail, out: TextIO) -> None:
     )
     reason = f" ({s.outcome_reason})" if s.outcome_reason else ""
     w(f"  state     {s.state}   outcome {s.outcome or '-'}{reason}\n")
-    w(f"  seal      {s.seal_hash or 'not sealed'}\n")
+    seq = f"#{d.seal_seq} " if d.seal_seq is not None else ""
+    w(f"  seal      {seq}{s.seal_hash or 'not sealed'}\n")
     w("Axle groups\n")
     for g in d.groups:
         hi = "-" if g.zero_high_n is None else f"{g.zero_high_n / G0:,.0f}"
@@ -140,10 +159,22 @@ def _show_text(d: InspectionDetail, out: TextIO) -> None:
         w(f"  #{r.id} {_local(r.created_at)}  software {r.software_version}  config {r.config_hash[:16]}\n")
         w(f"    {json.dumps(r.analysis, sort_keys=True)[:400]}\n")
     for t in d.tickets:
-        state = f"printed {_local(t.printed_at)} via {t.backend}" if t.printed_at else "not printed"
+        prints = [p for p in d.prints if p.ticket_id == t.id]
+        if prints:
+            ok = sum(1 for p in prints if p.ok)
+            state = f"printed {ok} time(s)" if ok else "not printed"
+        elif t.printed_at:
+            state = f"printed {_local(t.printed_at)} via {t.backend} (before revision 0003: not sealed)"
+        else:
+            state = "not printed"
         if t.print_error:
-            state += f" (last error: {t.print_error})"
+            state += f", last error: {t.print_error}"
         w(f"Ticket #{t.id} ({state})\n")
+        for p in prints:
+            what = "original" if p.number == 0 else f"REPRINT {p.number}"
+            result = "ok" if p.ok else f"FAILED: {p.message}"
+            files = f"  {', '.join(p.paths)}" if p.paths else ""
+            w(f"  print {what:<11} {_local(p.at)}  by {p.who or '-'}  via {p.backend}: {result}{files}\n")
         w(t.text if t.text.endswith("\n") else t.text + "\n")
 
 
@@ -180,18 +211,25 @@ def _reprint(repo: LogRepository, args: argparse.Namespace, out: TextIO) -> int:
         if not args.device:
             raise InputError("the escpos backend needs --device (usb:VID:PID, network:HOST, serial:DEV or file:PATH)")
         opts["device"] = args.device
-    outcome = reprint(repo, args.id, make_backend(args.backend, **opts))
+    outcome = reprint(repo, args.id, make_backend(args.backend, **opts), who=args.who)
     if not outcome.ok:
         print(f"station review reprint: error: {outcome.message}", file=sys.stderr)
         return 1
-    print(f"inspection {args.id}: ticket reprinted ({outcome.backend}: {outcome.message})", file=out)
+    n = repo.get_inspection(args.id).prints[-1].number
+    what = (
+        "ticket printed (the original: it had not been printed before)"
+        if n == 0
+        else f"ticket reprinted as REPRINT {n}"
+    )
+    print(f"inspection {args.id}: {what} ({outcome.backend}: {outcome.message})", file=out)
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
     out = sys.stdout
-    with LogRepository.open(args.db, create=False) as repo:
-        cmd = args.review_command
+    cmd = args.review_command
+    # a reprint writes (it is logged and sealed): it takes the log's writer lock, the others only read
+    with LogRepository.open(args.db, create=False, writer=cmd == "reprint") as repo:
         if cmd == "list":
             return _list(repo, args, out)
         if cmd == "show":

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 
+from model.rollmodel import CONVENTIONS
 from model.rollover import RollResult, solve
 from model.units import DEG
 from model.vehicle import load_vehicle_toml
@@ -19,10 +20,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--method", choices=("exact", "incremental"), default="exact")
     p.add_argument("--step", type=float, default=None, metavar="DEG", help="trailer roll step, deg")
+    p.add_argument(
+        "--conventions", choices=tuple(CONVENTIONS), default=None, help="roll model conventions (default: report)"
+    )
 
 
 def summary(title: str, r: RollResult) -> str:
-    lines = [f"{title}  (method: {r.method}, trailer roll step {r.step_rad / DEG:g} deg)"]
+    lines = [f"{title}  (method: {r.method}, trailer roll step {r.step_rad / DEG:g} deg, conventions {r.conventions})"]
     fwl = r.first_wheel_lift
     if fwl is None:
         lines.append("first wheel lift: none found")
@@ -60,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if args.step is not None and not (args.step > 0 and math.isfinite(args.step)):
         raise UsageError("--step must be a positive number of degrees")
     vehicle = load_vehicle_toml(args.vehicle)
-    result = solve(vehicle, args.method, args.step)
+    result = solve(vehicle, args.method, args.step, getattr(args, "conventions", None))
     if args.json:
         print(json.dumps({"title": vehicle.title, **result.to_dict()}, indent=1))
     else:

@@ -87,6 +87,11 @@ def make_engine(url_or_path: str | os.PathLike[str] | None = None, *, must_exist
         engine = create_engine(url, **kwargs)
     except (ArgumentError, NoSuchModuleError) as exc:
         raise LogError(f"not a usable database URL: {url!r} ({exc})", "use a path or e.g. sqlite:///x.db") from None
+    except ImportError as exc:  # e.g. postgresql:// without psycopg installed
+        raise LogError(
+            f"the database driver for {url.split(':', 1)[0]}:// is not installed (no module {exc.name!r})",
+            "install it in the station's environment, or use a path or sqlite:///x.db",
+        ) from None
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
     return engine

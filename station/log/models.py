@@ -13,6 +13,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    Boolean,
     DateTime,
     Dialect,
     Float,
@@ -126,6 +127,7 @@ class Inspection(Base):
     events: Mapped[list[Event]] = relationship(back_populates="inspection", order_by="Event.id")
     results: Mapped[list[Result]] = relationship(back_populates="inspection", order_by="Result.id")
     tickets: Mapped[list[Ticket]] = relationship(back_populates="inspection", order_by="Ticket.id")
+    prints: Mapped[list[Print]] = relationship(back_populates="inspection", order_by="Print.id")
     seal: Mapped[Seal | None] = relationship(back_populates="inspection")
 
 
@@ -154,6 +156,9 @@ class AxleGroup(Base):
     zero_high_n: Mapped[float | None] = mapped_column(Float)
     zero_low_n: Mapped[float | None] = mapped_column(Float)
     skipped_reason: Mapped[str | None] = mapped_column(Text)
+    # every tilt of the group: [{attempt, t_start_s, t_end_s, ended_by, used, reason}]; the raw samples of all of
+    # them are kept, and the analysis (live and replay alike) reads the samples of the one marked used
+    tilt_attempts: Mapped[list[Any]] = mapped_column(default=list)
 
     inspection: Mapped[Inspection] = relationship(back_populates="groups")
 
@@ -218,22 +223,52 @@ class Ticket(Base):
     pdf: Mapped[bytes | None] = mapped_column(LargeBinary)
     pdf_path: Mapped[str | None] = mapped_column(Text)
     backend: Mapped[str | None] = mapped_column(String(32))
-    printed_at: Mapped[datetime | None] = mapped_column()
+    printed_at: Mapped[datetime | None] = mapped_column()  # the latest print (mirrors the prints table)
     print_error: Mapped[str | None] = mapped_column(Text)
 
     inspection: Mapped[Inspection] = relationship(back_populates="tickets")
 
 
+class Print(Base):
+    """One print (or failed attempt) of a ticket: the original is number 0, reprints 1, 2 ... (revision 0003)."""
+
+    __tablename__ = "prints"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    ticket_id: Mapped[int] = mapped_column(ForeignKey("tickets.id"), index=True)
+    inspection_id: Mapped[int] = mapped_column(ForeignKey("inspections.id"), index=True)
+    number: Mapped[int] = mapped_column(Integer)  # 0: the original; n: REPRINT n
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    who: Mapped[str] = mapped_column(String(200), default="")
+    backend: Mapped[str] = mapped_column(String(32))
+    ok: Mapped[bool] = mapped_column(Boolean)
+    message: Mapped[str] = mapped_column(Text, default="")
+    paths: Mapped[list[Any]] = mapped_column(default=list)  # files written (file backend)
+    mark: Mapped[str] = mapped_column(Text, default="")  # the REPRINT line printed above the ticket
+
+    inspection: Mapped[Inspection] = relationship(back_populates="prints")
+
+
 class Seal(Base):
-    """The seal of one closed inspection: sha256(prev_hash + canonical record); seals.id is the chain order."""
+    """One link of the seal chain; seals.id is the chain order (docs/log.md, "Sealing").
+
+    ``kind``: ``inspection`` (a closed record), ``ticket`` (a ticket with its seal and PDF), ``print``,
+    ``event`` (station level), ``calibration`` or ``station``; ``subject`` names the sealed row (``ticket:7``).
+    ``format`` 1: hash = sha256(prev_hash + canonical record), inspections only (before revision 0003);
+    format 2: hash = sha256(prev_hash + canonical {format, kind, subject, sealed_at, parts}).
+    """
 
     __tablename__ = "seals"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    inspection_id: Mapped[int] = mapped_column(ForeignKey("inspections.id"), unique=True)
+    inspection_id: Mapped[int | None] = mapped_column(ForeignKey("inspections.id"), unique=True)  # kind inspection
     prev_hash: Mapped[str] = mapped_column(String(64), unique=True)  # unique: the chain cannot fork
     hash: Mapped[str] = mapped_column(String(64), unique=True)
     parts: Mapped[dict[str, Any]] = mapped_column(default=dict)  # digest per part, to name what changed
     sealed_at: Mapped[datetime] = mapped_column(default=utcnow)
+    kind: Mapped[str] = mapped_column(String(16), default="inspection", server_default="inspection")
+    subject: Mapped[str | None] = mapped_column(String(64))
+    format: Mapped[int] = mapped_column(Integer, default=2, server_default="1")
+    signature: Mapped[str | None] = mapped_column(String(160))  # Ed25519 over the seal, hex (station key)
 
-    inspection: Mapped[Inspection] = relationship(back_populates="seal")
+    inspection: Mapped[Inspection | None] = relationship(back_populates="seal")

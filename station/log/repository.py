@@ -8,19 +8,36 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterator, Mapping, Sequence
+import shutil
+import sqlite3
+import tempfile
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from datetime import datetime
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
-from sqlalchemy import Engine, func, insert, select
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import Engine, create_engine, event, func, insert, or_, select
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from model.recording import GROUP_NAMES, AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
 
 from . import seal as sealing
-from .db import LogError, UnknownInspectionError, check_station_database, make_engine, session_factory
+from . import signing
+from .anchor import AnchorFile, anchor_path_for
+from .db import (
+    BUSY_TIMEOUT_MS,
+    LogError,
+    UnknownInspectionError,
+    check_station_database,
+    make_engine,
+    resolve_url,
+    session_factory,
+    sqlite_path,
+)
+from .lock import WriterLock
 from .models import (
     SAMPLE_DIRECTIONS,
     AxleGroup,
@@ -30,6 +47,7 @@ from .models import (
     Event,
     Inspection,
     Outcome,
+    Print,
     RawSample,
     Result,
     Seal,
@@ -39,7 +57,10 @@ from .models import (
 )
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
+DB_FILE_MODE = 0o640  # owner writes, the station's group reads, others nothing
+SEAL_RETRIES = 5
 TILT_DIRECTIONS = ("up", "down", "hold")
 SAMPLE_COLUMNS = (
     "seq",
@@ -122,6 +143,34 @@ class TicketInfo:
 
 
 @dataclass(frozen=True)
+class PrintInfo:
+    """One print of a ticket (number 0: the original; n: REPRINT n), or a failed attempt."""
+
+    id: int
+    ticket_id: int
+    number: int
+    at: datetime
+    who: str
+    backend: str
+    ok: bool
+    message: str
+    paths: tuple[str, ...]
+    mark: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), "at": self.at.isoformat(), "paths": list(self.paths)}
+
+
+@dataclass(frozen=True)
+class SealInfo:
+    """A link of the seal chain: its number (printed on the ticket) and hash."""
+
+    seq: int
+    hash: str
+    ticket_id: int | None = None
+
+
+@dataclass(frozen=True)
 class InspectionDetail:
     summary: InspectionSummary
     entries: dict[str, Any]
@@ -131,6 +180,8 @@ class InspectionDetail:
     results: tuple[ResultInfo, ...]
     tickets: tuple[TicketInfo, ...]
     station: dict[str, Any]
+    prints: tuple[PrintInfo, ...] = ()
+    seal_seq: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -164,6 +215,8 @@ class InspectionDetail:
                 }
                 for t in self.tickets
             ],
+            "prints": [p.to_json() for p in self.prints],
+            "seal_seq": self.seal_seq,
         }
 
 
@@ -195,27 +248,152 @@ def _summary(i: Inspection, seal_hash: str | None) -> InspectionSummary:
 class LogRepository:
     """The station log's queries and writes. Build with ``LogRepository.open(url)`` or from an engine."""
 
-    def __init__(self, engine: Engine, sessions: sessionmaker[Session] | None = None):
+    def __init__(
+        self,
+        engine: Engine,
+        sessions: sessionmaker[Session] | None = None,
+        *,
+        anchor: AnchorFile | None = None,
+        signer: signing.SealSigner | None = None,
+        writer_lock: WriterLock | None = None,
+        data_dir: Path | None = None,
+        read_only: bool = False,
+        cleanup: Callable[[], None] | None = None,
+        source_path: Path | None = None,
+    ):
         self.engine = engine
         self.sessions = sessions or session_factory(engine)
+        self.anchor = anchor
+        self.signer = signer
+        self.data_dir = data_dir
+        self.read_only = read_only
+        self._writer_lock = writer_lock
+        self._cleanup = cleanup
+        self.source_path = source_path if source_path is not None else sqlite_path(str(engine.url))
+        self._seal_lock = threading.RLock()
+        self._anchored_upto = 0
+        if anchor is not None and not read_only:
+            self._anchored_upto = anchor.last_seq()
 
     @classmethod
-    def open(cls, url_or_path: str | os.PathLike[str] | None = None, *, create: bool = True) -> LogRepository:
-        """Open the log, bringing its schema to the newest revision (``create=False``: it must exist already)."""
+    def open(
+        cls,
+        url_or_path: str | os.PathLike[str] | None = None,
+        *,
+        create: bool = True,
+        writer: bool | None = None,
+        data_dir: str | os.PathLike[str] | None = None,
+    ) -> LogRepository:
+        """Open the log, bringing its schema to the newest revision (``create=False``: it must exist already).
+
+        ``writer`` (default: ``create``): this program writes the log: it takes the log's writer lock (one writer
+        per log file), keeps the files owner-and-group only, signs seals with the station key and appends them to
+        the anchor file, both in ``data_dir`` (default: the SQLite file's folder), and at start seals what was
+        left unsealed and anchors what was left unanchored (marked late)."""
         from .migrate import upgrade  # alembic only when opening, not for every import
 
-        engine = make_engine(url_or_path, must_exist=not create)
+        writer = create if writer is None else writer
+        url = resolve_url(url_or_path)
+        path = sqlite_path(url)
+        lock = None
+        if writer and path is not None:
+            if create and not path.exists() and path.parent.is_dir():
+                _create_private(path)
+            lock = WriterLock(path)
+        try:
+            engine = make_engine(url, must_exist=not create)
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
         try:
             if not create:
                 check_station_database(engine)
             upgrade(engine)
+            anchor = signer = None
+            ddir = Path(data_dir) if data_dir is not None else (path.parent if path is not None else None)
+            if writer:
+                if path is not None:
+                    restrict_permissions(path)
+                if ddir is not None:
+                    signer = signing.load_or_create(ddir)
+                    anchor_at = anchor_path_for(path) if path is not None else ddir / "station-log.anchor"
+                    anchor = AnchorFile(anchor_at, signer.public_hex if signer else None)
+                else:
+                    log.warning("no data directory for %s: seals are neither anchored nor signed", url)
+            repo = cls(engine, anchor=anchor, signer=signer, writer_lock=lock, data_dir=ddir, source_path=path)
+            if writer:
+                repo.recover_seals()
+                if path is not None:
+                    restrict_permissions(path)
+        except BaseException:
+            engine.dispose()
+            if lock is not None:
+                lock.release()
+            raise
+        return repo
+
+    @classmethod
+    def open_read_only(
+        cls, url_or_path: str | os.PathLike[str] | None = None, *, data_dir: str | os.PathLike[str] | None = None
+    ) -> LogRepository:
+        """Open an existing log without writing to it (verify-log, a read-only copy).
+
+        SQLite files are opened read only (``mode=ro``; ``immutable=1`` when even the shared-memory file cannot be
+        made, e.g. a copy on read-only media). A log of an older revision is copied to a temporary file and
+        upgraded there: the original stays as it is."""
+        url = resolve_url(url_or_path)
+        path = sqlite_path(url)
+        if path is None:
+            repo = cls.open(url, create=False, writer=False, data_dir=data_dir)
+            repo.read_only = True
+            return repo
+        if not path.is_file():
+            raise LogError(
+                f"no station database at {path}", "give the log with --db PATH or --db URL, or set STATION_DB"
+            )
+        from .migrate import current, head, upgrade
+
+        ddir = Path(data_dir) if data_dir is not None else path.parent
+        engine = _read_only_engine(path)
+        try:
+            check_station_database(engine)
+            if current(engine) == head():
+                return cls(engine, data_dir=ddir, read_only=True, source_path=path)
+            tmpdir = tempfile.mkdtemp(prefix="station-verify-")
+            copy = Path(tmpdir) / path.name
+            raw = engine.raw_connection()
+            try:
+                dst = sqlite3.connect(copy)
+                try:
+                    raw.driver_connection.backup(dst)  # type: ignore[union-attr]
+                finally:
+                    dst.close()
+            finally:
+                raw.close()
+            engine.dispose()
+            upgrade(copy)
+            engine = make_engine(copy)
+            log.info("verifying an upgraded temporary copy of %s (revision %s)", path, current(path))
+            return cls(
+                engine,
+                data_dir=ddir,
+                read_only=True,
+                cleanup=lambda: shutil.rmtree(tmpdir, ignore_errors=True),
+                source_path=path,
+            )
         except BaseException:
             engine.dispose()
             raise
-        return cls(engine)
 
     def close(self) -> None:
         self.engine.dispose()
+        if self._writer_lock is not None:
+            self._writer_lock.release()
+            self._writer_lock = None
+        if self._cleanup is not None:
+            self._cleanup()
+            self._cleanup = None
 
     def __enter__(self) -> LogRepository:
         return self
@@ -243,15 +421,114 @@ class LogRepository:
             )
         return insp
 
+    def _append(self, work: Callable[[Session], T]) -> T:
+        """Run ``work`` (which appends seal links) in one transaction, serialised with every other sealing
+        in this process; retried when another writer sealed at the same time; then anchored."""
+        if self.read_only:
+            raise LogError("this log was opened read only", "open it as the station does to write")
+        with self._seal_lock:
+            for attempt in range(SEAL_RETRIES):
+                try:
+                    with self.sessions.begin() as s:
+                        if self.engine.dialect.name == "sqlite":
+                            # take the write lock first: reading the chain's end and appending are one step
+                            s.connection().exec_driver_sql("BEGIN IMMEDIATE")
+                        out = work(s)
+                    break
+                except IntegrityError as exc:
+                    if "seals" not in str(exc.orig) or attempt == SEAL_RETRIES - 1:
+                        raise LogError(
+                            f"could not seal: another seal was added at the same time ({_first(exc)})",
+                            "only one station program may write a log; try again",
+                        ) from None
+                    log.warning("seal raced with another writer; retrying (%d)", attempt + 1)
+            self._anchor_new()
+        return out
+
+    def _anchor_new(self, *, late: bool = False) -> None:
+        """Append every seal not yet in the anchor file (an unwritable file is logged and retried next time)."""
+        if self.anchor is None:
+            return
+        with self.sessions() as s:
+            rows = s.scalars(select(Seal).where(Seal.id > self._anchored_upto).order_by(Seal.id)).all()
+            entries = [
+                {
+                    "seq": r.id,
+                    "hash": r.hash,
+                    "kind": r.kind,
+                    "subject": r.subject or f"inspection:{r.inspection_id}",
+                    "sealed_at": r.sealed_at.isoformat(),
+                    "sig": r.signature,
+                    "late": late,
+                }
+                for r in rows
+            ]
+        if not entries:
+            return
+        try:
+            self.anchor.append(entries)
+        except LogError as exc:
+            log.error("seals #%d-#%d not anchored: %s", entries[0]["seq"], entries[-1]["seq"], exc.user_message)
+            return
+        self._anchored_upto = int(entries[-1]["seq"] or 0)
+
+    def _link(self, s: Session, kind: str, key: int | str, **extra: Any) -> Seal:
+        return sealing.append_link(s, kind, key, signer=self.signer, extra=extra or None)
+
+    def recover_seals(self) -> dict[str, int]:
+        """At a writer's start: seal what was left unsealed (closed records, station rows, calibrations,
+        station-level events, prints: older software, or written while no station ran), marked late, and anchor
+        the seals not yet anchored (also marked late). Returns counts by kind."""
+        counts: dict[str, int] = {}
+
+        def work(s: Session) -> None:
+            sealed = {
+                (r.kind if r.format >= 2 else "inspection", r.subject or f"inspection:{r.inspection_id}")
+                for r in s.execute(select(Seal.kind, Seal.subject, Seal.format, Seal.inspection_id))
+            }
+
+            def todo(kind: str, keys: Iterator[Any]) -> None:
+                for k in keys:
+                    if (kind, sealing.subject_of(kind, k)) not in sealed:
+                        self._link(s, kind, k, late=True)
+                        counts[kind] = counts.get(kind, 0) + 1
+
+            todo("station", iter(s.scalars(select(Station.id).order_by(Station.id)).all()))
+            todo("calibration", iter(s.scalars(select(Calibration.id).order_by(Calibration.id)).all()))
+            todo(
+                "event",
+                iter(s.scalars(select(Event.id).where(Event.inspection_id.is_(None)).order_by(Event.id)).all()),
+            )
+            closed = s.scalars(select(Inspection.id).where(Inspection.closed_at.is_not(None)).order_by(Inspection.id))
+            todo("inspection", iter(closed.all()))
+            todo("print", iter(s.scalars(select(Print.id).order_by(Print.id)).all()))
+
+        if self.read_only:
+            return counts
+        with self._seal_lock:
+            self._anchor_new(late=True)
+            self._append(work)
+        if counts:
+            log.warning("sealed late at start: %s", counts)
+        return counts
+
     # --- station ----------------------------------------------------------------------------
     def ensure_station(self, station_id: str, name: str = "", software_version: str = "") -> None:
-        """Create the station row, or update its name and software version."""
-        with self.sessions.begin() as s:
+        """Create the station row, or update its name and software version (each state sealed)."""
+
+        def work(s: Session) -> None:
             st = s.get(Station, station_id)
             if st is None:
                 s.add(Station(id=station_id, name=name, software_version=software_version, created_at=utcnow()))
             else:
-                st.name, st.software_version = name or st.name, software_version or st.software_version
+                new = (name or st.name, software_version or st.software_version)
+                if new == (st.name, st.software_version):
+                    return
+                st.name, st.software_version = new
+            s.flush()
+            self._link(s, "station", station_id)
+
+        self._append(work)
 
     def add_calibration(
         self,
@@ -269,7 +546,8 @@ class LogRepository:
             raise LogError(
                 f"unknown calibration kind {kind!r}", f"use one of {', '.join(c.value for c in CalibrationKind)}"
             ) from None
-        with self.sessions.begin() as s:
+
+        def work(s: Session) -> int:
             if s.get(Station, station_id) is None:
                 raise LogError(f"unknown station {station_id!r}: register it first (ensure_station)")
             c = Calibration(
@@ -282,7 +560,10 @@ class LogRepository:
             )
             s.add(c)
             s.flush()
+            self._link(s, "calibration", c.id)
             return c.id
+
+        return self._append(work)
 
     def calibrations(self, station_id: str) -> list[dict[str, Any]]:
         with self.sessions() as s:
@@ -314,10 +595,9 @@ class LogRepository:
         state: str = "identify",
     ) -> int:
         """Open a new inspection; returns its id. ``station_snapshot``: the Recording.station dict."""
+        if not self._station_known(station_id):
+            self.ensure_station(station_id, station_id)
         with self.sessions.begin() as s:
-            if s.get(Station, station_id) is None:
-                s.add(Station(id=station_id, name=station_id, software_version="", created_at=utcnow()))
-                s.flush()  # no ORM relationship orders the two inserts
             insp = Inspection(
                 station_id=station_id,
                 started_at=started_at or utcnow(),
@@ -333,6 +613,10 @@ class LogRepository:
             s.add(insp)
             s.flush()
             return insp.id
+
+    def _station_known(self, station_id: str) -> bool:
+        with self.sessions() as s:
+            return s.get(Station, station_id) is not None
 
     def update_vehicle(
         self,
@@ -430,6 +714,13 @@ class LogRepository:
             g = self._group(s, group_id)
             g.zero_high_n, g.zero_low_n = float(zero_high_n), float(zero_low_n)
 
+    def set_tilt_attempts(self, group_id: int, attempts: Sequence[Mapping[str, Any]]) -> None:
+        """Every tilt of the group: attempt, t_start_s, t_end_s (device timebase), ended_by, used, reason."""
+        if sum(1 for a in attempts if a.get("used")) > 1:
+            raise LogError("at most one tilt attempt of a group can be the one analysed")
+        with self.sessions.begin() as s:
+            self._group(s, group_id).tilt_attempts = [dict(a) for a in attempts]
+
     def skip_group(self, group_id: int, reason: str) -> None:
         if not reason.strip():
             raise LogError("skipping a group needs a reason on the record")
@@ -449,13 +740,21 @@ class LogRepository:
         at: datetime | None = None,
         station_id: str | None = None,
     ) -> int:
-        """Log an event (a transition, a trip, an acknowledgement ...); ``inspection_id`` None: station level."""
-        with self.sessions.begin() as s:
+        """Log an event (a transition, a trip, an acknowledgement ...); ``inspection_id`` None: station level,
+        sealed at once (an inspection's events are sealed with it)."""
+
+        def work(s: Session) -> int:
+            e = make(s)
+            self._link(s, "event", e.id)
+            return e.id
+
+        def make(s: Session) -> Event:
+            sid = station_id
             if inspection_id is not None:
-                station_id = station_id or self._writable(s, inspection_id).station_id
+                sid = sid or self._writable(s, inspection_id).station_id
             e = Event(
                 inspection_id=inspection_id,
-                station_id=station_id,
+                station_id=sid,
                 at=at or utcnow(),
                 t_s=t_s,
                 kind=kind,
@@ -466,7 +765,12 @@ class LogRepository:
             )
             s.add(e)
             s.flush()
-            return e.id
+            return e
+
+        if inspection_id is None:
+            return self._append(work)
+        with self.sessions.begin() as s:
+            return make(s).id
 
     def add_result(
         self, inspection_id: int, analysis: Mapping[str, Any], *, software_version: str, config_hash: str
@@ -495,14 +799,69 @@ class LogRepository:
         state: str = "done",
     ) -> None:
         """Close with the outcome; NOT_ASSESSED and ABORTED need a reason."""
+        with self.sessions.begin() as s:
+            self._close(s, inspection_id, outcome, reason, closed_at, state)
+
+    @classmethod
+    def _close(
+        cls,
+        s: Session,
+        inspection_id: int,
+        outcome: Outcome | str,
+        reason: str | None,
+        closed_at: datetime | None,
+        state: str,
+    ) -> Inspection:
         o = _outcome(outcome)
         if o in (Outcome.NOT_ASSESSED, Outcome.ABORTED) and not (reason and reason.strip()):
             raise LogError(f"an inspection ending {o.value} needs its reason on the record")
-        with self.sessions.begin() as s:
-            insp = self._writable(s, inspection_id)
-            insp.outcome, insp.outcome_reason = o.value, reason
-            insp.closed_at = closed_at or utcnow()
-            insp.state = state
+        insp = cls._writable(s, inspection_id)
+        insp.outcome, insp.outcome_reason = o.value, reason
+        insp.closed_at = closed_at or utcnow()
+        insp.state = state
+        return insp
+
+    def close_and_seal(
+        self,
+        inspection_id: int,
+        outcome: Outcome | str | None,
+        reason: str | None = None,
+        *,
+        ticket_text: str | None = None,
+        finish: Callable[[str, int], tuple[str, bytes | None]] | None = None,
+        closed_at: datetime | None = None,
+        state: str = "done",
+    ) -> SealInfo:
+        """Close (``outcome`` None: it is closed already), store the ticket, seal, and fill the ticket's seal in,
+        all in one transaction: a crash leaves the record either open (recovered at the next start) or sealed.
+
+        ``ticket_text``: the ticket with the seal placeholders; ``finish(seal_hash, seq)`` gives its final text
+        (only the placeholders may differ) and PDF, sealed as a ticket link of its own."""
+
+        def work(s: Session) -> SealInfo:
+            insp = self._get(s, inspection_id)
+            if outcome is not None and insp.closed_at is None:
+                self._close(s, inspection_id, outcome, reason, closed_at, state)
+            tid = None
+            if ticket_text is not None:
+                self._writable(s, inspection_id)
+                t = Ticket(inspection_id=inspection_id, created_at=utcnow(), text=ticket_text)
+                s.add(t)
+                s.flush()
+                tid = t.id
+            seal = sealing.seal_inspection(s, inspection_id, signer=self.signer)
+            if tid is not None and finish is not None:
+                row = s.get(Ticket, tid)
+                assert row is not None
+                text, pdf = finish(seal.hash, seal.id)
+                if sealing.ticket_text_for_seal(text, seal.hash, seal.id) != row.text:
+                    raise LogError(f"ticket {tid}: only the seal placeholders may change after sealing")
+                row.text, row.pdf = text, pdf
+                s.flush()
+                self._link(s, "ticket", tid)
+            return SealInfo(seal.id, seal.hash, tid)
+
+        return self._append(work)
 
     def open_inspections(self) -> list[int]:
         """Inspections never closed (e.g. after a crash), oldest first."""
@@ -520,58 +879,189 @@ class LogRepository:
     ) -> int:
         with self.sessions.begin() as s:
             self._writable(s, inspection_id)
-            t = Ticket(
-                inspection_id=inspection_id, created_at=utcnow(), text=text, pdf=pdf, pdf_path=pdf_path, backend=backend
-            )
+            t = Ticket(inspection_id=inspection_id, created_at=utcnow(), text=text, pdf=pdf)
             s.add(t)
             s.flush()
             return t.id
 
     def fill_ticket_seal(self, ticket_id: int, text: str, pdf: bytes | None = None) -> None:
-        """After sealing: store the ticket's text with its seal printed (only the placeholder may change)."""
-        with self.sessions.begin() as s:
+        """After sealing: store the ticket's text with its seal printed (only the placeholders may change) and its
+        PDF, and seal them (a ticket link). ``close_and_seal(..., finish=...)`` does this in one transaction."""
+
+        def work(s: Session) -> None:
             t = s.get(Ticket, ticket_id)
             if t is None:
                 raise LogError(f"no ticket {ticket_id} in the log")
-            h = s.scalar(select(Seal.hash).where(Seal.inspection_id == t.inspection_id))
-            if h is None:
+            seal = s.scalars(select(Seal).where(Seal.inspection_id == t.inspection_id)).first()
+            if seal is None:
                 raise LogError(f"inspection {t.inspection_id} is not sealed yet; seal it before printing its seal")
-            if sealing.ticket_text_for_seal(text, h) != t.text:
-                raise LogError(f"ticket {ticket_id}: only the seal placeholder may change after sealing")
+            if s.scalar(select(Seal.id).where(Seal.subject == sealing.subject_of("ticket", ticket_id))) is not None:
+                raise LogError(f"ticket {ticket_id} is sealed with its seal already")
+            seq = seal.id if seal.format >= 2 else None
+            if sealing.ticket_text_for_seal(text, seal.hash, seq) != t.text:
+                raise LogError(f"ticket {ticket_id}: only the seal placeholders may change after sealing")
             t.text = text
             if pdf is not None:
                 t.pdf = pdf
+            s.flush()
+            self._link(s, "ticket", ticket_id)
+
+        self._append(work)
+
+    def record_print(
+        self,
+        ticket_id: int,
+        backend: str,
+        *,
+        ok: bool,
+        message: str = "",
+        paths: Sequence[str] = (),
+        who: str = "",
+        mark: str = "",
+        number: int | None = None,
+        at: datetime | None = None,
+    ) -> PrintInfo:
+        """Log one print of a ticket (or a failed attempt) and seal it. ``number``: 0 the original, n REPRINT n
+        (default: the next one). The ticket row's backend/printed_at/print_error/pdf_path follow its prints."""
+
+        def work(s: Session) -> PrintInfo:
+            t = s.get(Ticket, ticket_id)
+            if t is None:
+                raise LogError(f"no ticket {ticket_id} in the log")
+            prior = list(s.scalars(select(Print).where(Print.ticket_id == ticket_id).order_by(Print.id)))
+            n = number if number is not None else next_print_number(prior)
+            p = Print(
+                ticket_id=ticket_id,
+                inspection_id=t.inspection_id,
+                number=n,
+                at=at or utcnow(),
+                who=who,
+                backend=backend,
+                ok=ok,
+                message=message,
+                paths=[str(x) for x in paths],
+                mark=mark,
+            )
+            s.add(p)
+            s.flush()
+            state = sealing.ticket_print_state([*prior, p])
+            t.backend, t.print_error = state["backend"], state["print_error"]
+            t.printed_at, t.pdf_path = state["printed_at"], state["pdf_path"]
+            s.flush()
+            self._link(s, "print", p.id)
+            return _print_info(p)
+
+        return self._append(work)
+
+    def next_print_number(self, ticket_id: int) -> int:
+        with self.sessions() as s:
+            return next_print_number(list(s.scalars(select(Print).where(Print.ticket_id == ticket_id))))
 
     def mark_printed(
         self, ticket_id: int, backend: str, *, error: str | None = None, pdf_path: str | None = None
     ) -> None:
-        """Record a print (or its failure); not part of the sealed record."""
-        with self.sessions.begin() as s:
-            t = s.get(Ticket, ticket_id)
-            if t is None:
-                raise LogError(f"no ticket {ticket_id} in the log")
-            t.backend = backend
-            t.print_error = error
-            if error is None:
-                t.printed_at = utcnow()
-            if pdf_path is not None:
-                t.pdf_path = pdf_path
+        """Record a print (or its failure): ``record_print`` with what older callers know."""
+        self.record_print(
+            ticket_id,
+            backend,
+            ok=error is None,
+            message=error or "printed",
+            paths=() if pdf_path is None else (pdf_path,),
+        )
 
     # --- sealing ----------------------------------------------------------------------------
     def seal(self, inspection_id: int) -> str:
         """Seal the closed inspection; returns its hash (hex)."""
-        try:
-            with self.sessions.begin() as s:
-                return sealing.seal_inspection(s, inspection_id).hash
-        except IntegrityError:
-            raise LogError(
-                f"inspection {inspection_id} could not be sealed: another seal was added at the same time",
-                "try again",
-            ) from None
+        return self.seal_info(inspection_id).hash
 
-    def verify(self) -> sealing.VerifyReport:
+    def seal_info(self, inspection_id: int) -> SealInfo:
+        """Seal the closed inspection; its link number and hash."""
+        return self.close_and_seal(inspection_id, None)
+
+    def verify(
+        self,
+        *,
+        anchor: str | os.PathLike[str] | None | bool = True,
+        public_key: str | None = None,
+        require_signatures: bool = False,
+    ) -> sealing.VerifyReport:
+        """Verify the chain, against the anchor file (``True``: the log's own, beside it; a path; ``False``: not
+        checked) and the station's signatures (``public_key`` hex; default: the key in the data directory)."""
+        contents = None
+        extra: list[sealing.Problem] = []
+        notes: list[str] = []
+        if anchor is not False:
+            af = self.anchor_file() if anchor is True or anchor is None else AnchorFile(anchor)
+            if af is None:
+                notes.append("no anchor file for this database: re-sealing and truncation are not detected")
+            elif af.exists():
+                contents = af.read()
+            else:
+                with self.sessions() as s:
+                    n = s.scalar(select(func.count()).select_from(Seal).where(Seal.format >= 2)) or 0
+                if n:
+                    extra.append(
+                        sealing.Problem(
+                            None,
+                            None,
+                            f"the anchor file {af.path} is missing (deleted?) though the log has {n} anchored seal(s); "
+                            "give it with --anchor FILE, or --no-anchor to check the database alone",
+                        )
+                    )
+                else:
+                    notes.append(f"no anchor file yet ({af.path}): the log was written by software before 0003")
+        key = public_key if public_key is not None else self.public_key()
         with self.sessions() as s:
-            return sealing.verify(s)
+            # a station with a key signs every seal it makes: an unsigned one was made without the key
+            rep = sealing.verify(s, anchor=contents, public_key=key, require_signatures=key is not None)
+        if not extra and not notes:
+            return rep
+        return sealing.VerifyReport(
+            rep.seals_checked,
+            tuple(extra) + rep.problems,
+            tuple(notes) + rep.notes,
+            rep.outcomes,
+            rep.inspections_sealed,
+            rep.anchored,
+            rep.signatures_checked,
+        )
+
+    def find_seal(self, prefix: str, seq: int | None = None) -> tuple[int | None, str | None] | None:
+        """The inspection sealed by the seal a ticket prints (hash prefix, and its number when printed) and the
+        text of its ticket in the log; None when no seal matches."""
+        with self.sessions() as s:
+            stmt = select(Seal).where(Seal.hash.startswith(prefix), Seal.kind == "inspection")
+            if seq is not None:
+                stmt = stmt.where(Seal.id == seq)
+            seal = s.scalars(stmt).first()
+            if seal is None:
+                return None
+            text = s.scalar(
+                select(Ticket.text).where(Ticket.inspection_id == seal.inspection_id).order_by(Ticket.id.desc())
+            )
+            return seal.inspection_id, text
+
+    def anchor_file(self) -> AnchorFile | None:
+        if self.anchor is not None:
+            return self.anchor
+        if self.source_path is not None:
+            return AnchorFile(anchor_path_for(self.source_path))
+        return None
+
+    def public_key(self) -> str | None:
+        """The station's public key (hex): the signer's, else station-seal.pub / the key in the data directory."""
+        if self.signer is not None:
+            return self.signer.public_hex
+        if self.data_dir is None or not signing.available():
+            return None
+        for name in (signing.PUBLIC_FILE, signing.KEY_FILE):
+            p = self.data_dir / name
+            if p.is_file():
+                try:
+                    return signing.read_public(p)
+                except LogError:
+                    continue
+        return None
 
     # --- queries ----------------------------------------------------------------------------
     def list_inspections(
@@ -582,13 +1072,17 @@ class LogRepository:
         verdict: Outcome | str | None = None,
         limit: int | None = None,
     ) -> list[InspectionSummary]:
-        """Newest first. ``plate``: case-insensitive, ignoring spaces; ``verdict``: an Outcome."""
+        """Newest first. ``plate``: the tractor's or the trailer's (entries' vehicle ``trailer_plate``),
+        case-insensitive, ignoring spaces; ``verdict``: an Outcome."""
         stmt = select(Inspection, Seal.hash).outerjoin(Seal, Seal.inspection_id == Inspection.id)
         if since is not None:
             stmt = stmt.where(Inspection.started_at >= since)
         if plate:
             norm = plate.replace(" ", "").upper()
-            stmt = stmt.where(func.upper(func.replace(Inspection.plate, " ", "")) == norm)
+            trailer = func.upper(func.replace(Entries.vehicle["trailer_plate"].as_string(), " ", ""))
+            stmt = stmt.outerjoin(Entries, Entries.inspection_id == Inspection.id).where(
+                or_(func.upper(func.replace(Inspection.plate, " ", "")) == norm, trailer == norm)
+            )
         if verdict is not None:
             stmt = stmt.where(Inspection.outcome == _outcome(verdict).value)
         stmt = stmt.order_by(Inspection.started_at.desc(), Inspection.id.desc())
@@ -600,7 +1094,8 @@ class LogRepository:
     def get_inspection(self, inspection_id: int) -> InspectionDetail:
         with self.sessions() as s:
             insp = self._get(s, inspection_id)
-            h = s.scalar(select(Seal.hash).where(Seal.inspection_id == inspection_id))
+            seal = s.scalars(select(Seal).where(Seal.inspection_id == inspection_id)).first()
+            h = None if seal is None else seal.hash
             counts: dict[int, int] = {
                 gid: n
                 for gid, n in s.execute(
@@ -638,6 +1133,8 @@ class LogRepository:
                     for t in insp.tickets
                 ),
                 station=dict(insp.station_snapshot),
+                prints=tuple(_print_info(p) for p in insp.prints),
+                seal_seq=None if seal is None or seal.format < 2 else seal.id,
             )
 
     def iter_samples(self, inspection_id: int) -> Iterator[tuple[str, tuple[Any, ...]]]:
@@ -668,8 +1165,9 @@ class LogRepository:
                         axles=tuple(AxleGeometry(**a) for a in g.geometry),
                         zero_high_n=g.zero_high_n,
                         zero_low_n=g.zero_low_n,
-                        tilt=self._tilt(s, g.id),
+                        tilt=self._tilt(s, g.id, used_tilt_window(g.tilt_attempts)),
                         skipped_reason=g.skipped_reason,
+                        tilt_attempts=tuple(dict(a) for a in g.tilt_attempts or ()),
                     )
                 )
             e = insp.entries
@@ -709,6 +1207,7 @@ class LogRepository:
                     s.add(row)
                 row.geometry = [asdict(a) for a in g.axles]
                 row.zero_high_n, row.zero_low_n, row.skipped_reason = g.zero_high_n, g.zero_low_n, g.skipped_reason
+                row.tilt_attempts = [dict(a) for a in g.tilt_attempts]
                 s.flush()
                 ids[g.name] = row.id
                 if g.tilt is not None:
@@ -744,7 +1243,12 @@ class LogRepository:
         return ids
 
     @staticmethod
-    def _tilt(s: Session, group_id: int) -> TiltSamples | None:
+    def _tilt(s: Session, group_id: int, window: tuple[float, float] | None = None) -> TiltSamples | None:
+        """The group's tilt samples: those of the attempt the verdict used (``window``, device time, inclusive),
+        or every tilt sample where no attempt is marked (groups logged before revision 0004)."""
+        cond = [RawSample.group_id == group_id, RawSample.direction.in_(TILT_DIRECTIONS)]
+        if window is not None:
+            cond += [RawSample.t_s >= window[0], RawSample.t_s <= window[1]]
         rows = s.execute(
             select(
                 RawSample.t_s,
@@ -755,7 +1259,7 @@ class LogRepository:
                 RawSample.low_rear_n,
                 RawSample.direction,
             )
-            .where(RawSample.group_id == group_id, RawSample.direction.in_(TILT_DIRECTIONS))
+            .where(*cond)
             .order_by(RawSample.seq, RawSample.id)
         ).all()
         if not rows:
@@ -772,6 +1276,84 @@ class LogRepository:
         )
 
 
+
+def used_tilt_window(attempts: Sequence[Mapping[str, Any]] | None) -> tuple[float, float] | None:
+    """(t_start_s, t_end_s) of the tilt attempt marked used, or None when none is."""
+    for a in attempts or ():
+        if a.get("used"):
+            return float(a["t_start_s"]), float(a["t_end_s"])
+    return None
+
+def next_print_number(prior: Sequence[Print]) -> int:
+    """0 for the first successful print (the original), then 1, 2 ...: REPRINT n (failed attempts do not count)."""
+    return sum(1 for p in prior if p.ok)
+
+
+def _print_info(p: Print) -> PrintInfo:
+    return PrintInfo(p.id, p.ticket_id, p.number, p.at, p.who, p.backend, bool(p.ok), p.message, tuple(p.paths), p.mark)
+
+
+def _first(exc: DBAPIError) -> str:
+    return str(exc.orig or exc).splitlines()[0]
+
+
+def _create_private(path: Path) -> None:
+    """Create an empty database file with the log's mode (SQLite gives its -wal and -shm files the same)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, DB_FILE_MODE)
+    except FileExistsError:
+        return
+    except OSError as exc:
+        raise LogError(f"cannot create the station database {path}: {exc.strerror}") from None
+    os.close(fd)
+    os.chmod(path, DB_FILE_MODE)
+
+
+def restrict_permissions(path: Path) -> None:
+    """The log and its -wal/-shm files: owner and group only (others' bits removed, logged)."""
+    for p in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        try:
+            mode = p.stat().st_mode & 0o777
+            if mode & 0o007:
+                os.chmod(p, mode & 0o770)
+                log.warning("%s was readable by everyone (%o): now %o", p, mode, mode & 0o770)
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            log.warning("cannot restrict the permissions of %s: %s", p, exc.strerror)
+
+
+def _read_only_engine(path: Path) -> Engine:
+    """An engine that never writes the file: mode=ro, or immutable=1 when the -shm file cannot be made."""
+    for flags in ("mode=ro", "immutable=1"):
+        engine = create_engine(
+            f"sqlite:///file:{path}?{flags}&uri=true",
+            connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000},
+        )
+        event.listen(engine, "connect", _ro_pragmas)
+        try:
+            with engine.connect() as c:
+                c.exec_driver_sql("SELECT count(*) FROM sqlite_master").scalar()
+        except DBAPIError:
+            engine.dispose()
+            continue
+        if flags.startswith("immutable"):
+            wal = path.with_name(path.name + "-wal")
+            if wal.exists() and wal.stat().st_size:
+                log.warning("%s opened immutable: its -wal file is ignored (copy a log with sqlite3 .backup)", path)
+        return engine
+    raise LogError(f"{path} is not a readable database", "check the path and its permissions")
+
+
+def _ro_pragmas(dbapi_conn: Any, _record: Any) -> None:
+    cur = dbapi_conn.cursor()
+    try:
+        cur.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        cur.execute("PRAGMA query_only = ON")
+    finally:
+        cur.close()
+
+
 __all__ = [
     "SAMPLE_COLUMNS",
     "SAMPLE_DIRECTIONS",
@@ -780,6 +1362,8 @@ __all__ = [
     "InspectionDetail",
     "InspectionSummary",
     "LogRepository",
+    "PrintInfo",
     "ResultInfo",
+    "SealInfo",
     "TicketInfo",
 ]

@@ -25,6 +25,13 @@ log = logging.getLogger(__name__)
 
 DEFAULT_BATCH_SIZE = 500
 DEFAULT_FLUSH_INTERVAL_S = 0.25
+LOCK_RETRY_S = 10.0  # a locked database is retried this long (host s) before the writer fails
+LOCK_RETRY_PAUSE_S = 0.1
+
+
+def is_locked(text: str) -> bool:
+    """An SQLite lock (another connection holds the database): worth retrying."""
+    return "locked" in text or "busy" in text
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +86,7 @@ class SampleWriter:
         self._error: BaseException | None = None
         self._closed = False
         self.rows_written = 0
+        self.lock_retries = 0
         self.batches_written = 0
         self._stmt = insert(cast(Table, RawSample.__table__))
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -126,6 +134,10 @@ class SampleWriter:
     @property
     def error(self) -> BaseException | None:
         return self._error
+
+    @property
+    def engine(self) -> Engine:
+        return self._engine
 
     def __enter__(self) -> SampleWriter:
         return self
@@ -181,13 +193,24 @@ class SampleWriter:
     def _write(self, rows: list[dict[str, Any]]) -> None:
         if self._error is not None:
             return
-        try:
-            with self._engine.begin() as conn:
-                conn.execute(self._stmt, rows)
-        except SQLAlchemyError as exc:
-            orig = getattr(exc, "orig", None)
-            self._error = LogError(f"{len(rows)} samples could not be written: {str(orig or exc).splitlines()[0]}")
-            log.error("raw-sample batch of %d rows lost: %s", len(rows), exc)
-            return
+        # a database another process holds locked is retried for a bounded time (each try already waits the
+        # connection's busy timeout); anything else, or a lock that outlasts the bound, fails the writer
+        give_up = time.monotonic() + LOCK_RETRY_S
+        while True:
+            try:
+                with self._engine.begin() as conn:
+                    conn.execute(self._stmt, rows)
+                break
+            except SQLAlchemyError as exc:
+                orig = getattr(exc, "orig", None)
+                text = str(orig or exc).splitlines()[0]
+                if is_locked(text) and time.monotonic() < give_up:
+                    self.lock_retries += 1
+                    log.warning("raw-sample log locked (%s): retrying", text)
+                    time.sleep(LOCK_RETRY_PAUSE_S)
+                    continue
+                self._error = LogError(f"{len(rows)} samples could not be written: {text}")
+                log.error("raw-sample batch of %d rows lost: %s", len(rows), exc)
+                return
         self.rows_written += len(rows)
         self.batches_written += 1

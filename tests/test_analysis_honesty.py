@@ -1,0 +1,216 @@
+"""Honest verdicts from imperfect recordings: friction on one pass, lag, a misidentified spring, a frame-carried load.
+
+The recordings come from the roll model's tilt mode (model.synthetic) with the imperfections added here, and the
+operator enters the truth (the vehicle's own spring curves and taped spacings) unless a test says otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from model.analysis import AnalysisOptions, analyse
+from model.recording import OperatorEntries, Recording, TiltSamples
+from model.rollover import first_lift_many
+from model.synthetic import SensorErrors, simulate_recording
+from model.vehicle import Vehicle, load_vehicle_toml
+
+VEHICLES = Path(__file__).resolve().parents[1] / "config" / "vehicles"
+OPTS = AnalysisOptions(mc_samples=200)
+
+
+WHEELBASE_M = 4.3
+
+
+def truth_entries(v: Vehicle, **kw: object) -> OperatorEntries:
+    """What a careful operator enters for `v`: its spring curves, taped spacings (centre to centre), the kingpin's
+    offset ahead of the rear group that puts the vehicle's WFR on the front axle, and the wheelbase."""
+    curves = {
+        g: {"deflection_m": [float(x) for x in sp.deflection], "force_n": [float(x) for x in sp.force]}
+        for g, sp in (("tractor_rear", v.spring2), ("trailer", v.spring3))
+    }
+    e = OperatorEntries(
+        tyres={"front": "11R22.5", "tractor_rear": "11R22.5", "trailer": "11R22.5"},
+        suspensions={"tractor_rear": "steel-multileaf", "trailer": "4-spring"},
+        spring_spacing_m={"tractor_rear": 2 * v.S2, "trailer": 2 * v.S3},
+        front_axle_capacity_kg=5500,
+        axle_rating_kg={"tractor_rear": 9072, "trailer": 9072},
+        spring_curves=curves,
+        fifth_wheel_ahead_m=v.WFR / v.W5 * WHEELBASE_M,
+        tractor_wheelbase_m=WHEELBASE_M,
+    )
+    return dataclasses.replace(e, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def test2() -> Vehicle:
+    return load_vehicle_toml(VEHICLES / "test2.toml")
+
+
+def true_threshold(v: Vehicle) -> float:
+    return float(first_lift_many([v]).ay_g[0])
+
+
+def with_friction_on_lowering(rec: Recording, band_rel: float, dead_share: float = 0.4) -> Recording:
+    """The lowering pass as a suspension with Coulomb friction reads it: when the motion reverses, the springs lock
+    and the high-side load stays where it was until the friction band is crossed (over the first `dead_share` of
+    the lowering), then follows the elastic curve offset by the band. The tilting pass is elastic."""
+    groups = []
+    for g in rec.groups:
+        if g.tilt is None:
+            groups.append(g)
+            continue
+        t = g.tilt
+        hf, hr = np.array(t.high_front_n), np.array(t.high_rear_n)
+        lf, lr = np.array(t.low_front_n), np.array(t.low_rear_n)
+        down = np.array([d == "down" for d in t.direction])
+        idx = np.flatnonzero(down)
+        transfer = float((hf + hr)[: 10].mean() - (hf + hr).min())
+        band = band_rel * transfer
+        k_dead = int(dead_share * len(idx))
+        ramp = np.ones(len(idx))
+        ramp[:k_dead] = np.linspace(0.0, 1.0, k_dead)
+        add = np.zeros(len(hf))
+        add[idx] = -band * ramp  # friction holds the high side down while the deck lowers
+        hf, hr, lf, lr = hf + 0.5 * add, hr + 0.5 * add, lf - 0.5 * add, lr - 0.5 * add
+        groups.append(
+            dataclasses.replace(
+                g,
+                tilt=TiltSamples(
+                    t_s=t.t_s,
+                    theta_deg=t.theta_deg,
+                    high_front_n=tuple(map(float, hf)),
+                    high_rear_n=tuple(map(float, hr)),
+                    low_front_n=tuple(map(float, lf)),
+                    low_rear_n=tuple(map(float, lr)),
+                    direction=t.direction,
+                ),
+            )
+        )
+    return dataclasses.replace(rec, groups=tuple(groups))
+
+
+def test_the_tilt_plots_travel_with_the_result_across_processes(test2: Vehicle) -> None:
+    rec = simulate_recording(test2, truth_entries(test2), seed=11)
+    r = pickle.loads(pickle.dumps(analyse(rec, options=AnalysisOptions(mc_samples=60))))
+    fits = r.to_dict()["tilt_fits"]
+    assert [f["group"] for f in fits] == ["tractor_rear", "trailer"]
+    for f in fits:
+        assert {p["direction"] for p in f["passes"]} == {"up", "down"}
+        for p in f["passes"]:
+            assert 20 <= len(p["x"]) == len(p["y"]) <= 300
+            assert max(p["x"]) > 0.09  # tan(6 deg) = 0.105: the whole pass is plotted
+
+
+def test_friction_on_the_lowering_pass_is_noted_and_the_interval_still_covers(test2: Vehicle) -> None:
+    truth = true_threshold(test2)
+    rec = with_friction_on_lowering(simulate_recording(test2, truth_entries(test2), seed=12), band_rel=0.08)
+    r = analyse(rec, options=OPTS)
+    assert r.assessed
+    for g in r.cg:
+        assert g.slope is not None and g.slope.source == "up"
+        assert g.slope.down is not None and g.slope.up is not None and g.slope.down < g.slope.up
+        assert g.slope.passes_disagree
+    assert any("tilting and lowering passes" in n for n in r.notes)
+    assert r.zs3_model_m == pytest.approx(test2.ZS3, rel=0.02)
+    assert r.threshold_g == pytest.approx(truth, rel=0.03)
+    assert r.interval_g[0] <= truth <= r.interval_g[1]
+
+
+def test_a_clean_recording_raises_no_pass_or_group_alarm(test2: Vehicle) -> None:
+    r = analyse(simulate_recording(test2, truth_entries(test2), seed=13), options=OPTS)
+    assert not any("passes" in n for n in r.notes)
+    assert r.consistency is not None and r.consistency.consistent and r.consistency.scale == 1.0
+    assert all(g.slope is not None and not g.slope.passes_disagree for g in r.cg)
+
+
+def test_the_passes_measure_the_inclinometer_lag_and_it_does_not_bias_the_height(test2: Vehicle) -> None:
+    # a first-order lag of 1.2 s at 0.25 deg/s: 0.3 deg behind on each ramp
+    rec = simulate_recording(test2, truth_entries(test2), errors=SensorErrors(tilt_lag_s=1.2), seed=14)
+    r = analyse(rec, options=OPTS)
+    for g in r.cg:
+        assert g.slope is not None and g.slope.lag_deg == pytest.approx(0.3, abs=0.08)
+    assert r.zs3_model_m == pytest.approx(test2.ZS3, rel=0.02)
+    truth = true_threshold(test2)
+    assert r.threshold_g == pytest.approx(truth, rel=0.03)
+    assert r.interval_g[0] <= truth <= r.interval_g[1]
+
+
+def test_the_fifth_wheel_position_splits_the_fifth_wheel_load_by_statics() -> None:
+    """Test #1 carries part of the fifth-wheel load forward to the front axle (WFR); with the kingpin offset and
+    wheelbase entered, the trailer sprung mass comes out of the statics of the tractor frame."""
+    v = load_vehicle_toml(VEHICLES / "test1.toml")
+    assert v.WFR > 0.1 * v.W5
+    L = WHEELBASE_M
+    e = v.WFR / v.W5 * L
+    from model.estimate import estimate_vehicle
+
+    rec = simulate_recording(v, truth_entries(v, fifth_wheel_ahead_m=None, tractor_wheelbase_m=None), seed=15)
+    default = estimate_vehicle(rec.groups, rec.entries, {"trailer": 2.0, "tractor_rear": 1.5})
+    entered = estimate_vehicle(rec.groups, truth_entries(v), {"trailer": 2.0, "tractor_rear": 1.5})
+    # the remaining error is the tractor rear's typical sprung and unsprung masses (docs/measurement.md)
+    ev = entered.vehicle
+    tractor_constants = (v.WS2 + v.WU2) - (ev.WS2 + ev.WU2)
+    expected = v.WS3 + tractor_constants / (1 - e / L) + (v.WU3 - ev.WU3)
+    ws3 = ev.WS3
+    assert ws3 == pytest.approx(expected, rel=1e-3)
+    assert abs(entered.vehicle.WS3 - v.WS3) < abs(default.vehicle.WS3 - v.WS3)
+    # entered to 5 cm, the share is known far better than the typical default, and WS3's precision says so
+    assert entered.parameters["WS3"].precision_rel < default.parameters["WS3"].precision_rel
+    assert entered.parameters["fifth_wheel_rear_share"].source == "operator"
+
+
+def test_out_of_range_fifth_wheel_entries_are_refused_with_the_key() -> None:
+    from model.recording import RecordingError, entries_from_mapping
+
+    with pytest.raises(RecordingError, match="fifth_wheel_ahead_m"):
+        entries_from_mapping({"fifth_wheel_ahead_m": 4.0})
+    with pytest.raises(RecordingError, match="tractor_wheelbase_m"):
+        entries_from_mapping({"tractor_wheelbase_m": "long"})
+
+
+@pytest.mark.parametrize(("name", "factor"), [("test1", 0.7), ("test1", 1.3), ("test2", 0.7), ("test2", 1.3)])
+def test_a_misidentified_tractor_spring_is_flagged_or_harmless(name: str, factor: float) -> None:
+    """The tractor's rear spring is 30% off the one entered. Where that moves the groups' slopes beyond what the
+    entries' stated precision explains, the result says the groups disagree, names a suspect entry and widens the
+    interval so it still covers the truth; where it does not, the threshold moves by less than 3%."""
+    v = load_vehicle_toml(VEHICLES / f"{name}.toml")
+    real = v.with_values(spring2=v.spring2.scaled(factor))
+    r = analyse(simulate_recording(real, truth_entries(v), seed=16), options=OPTS)
+    truth = true_threshold(real)
+    assert r.consistency is not None
+    if r.consistency.consistent:
+        assert r.threshold_g == pytest.approx(truth, rel=0.03)
+        return
+    assert r.consistency.suspect is not None and r.consistency.scale > 1.0
+    assert any("tilted groups disagree" in n and "check the" in n for n in r.notes)
+    assert r.interval_g[0] <= truth <= r.interval_g[1]
+
+
+def test_the_softer_tractor_spring_of_test1_is_caught() -> None:
+    v = load_vehicle_toml(VEHICLES / "test1.toml")
+    real = v.with_values(spring2=v.spring2.scaled(0.7))
+    r = analyse(simulate_recording(real, truth_entries(v), seed=16), options=OPTS)
+    assert r.consistency is not None and not r.consistency.consistent
+    d = r.to_dict()["consistency"]
+    assert d["suspect"] and d["suspect_change_rel"] is not None and d["single_thresholds_g"]
+
+
+def test_a_supervisor_replaces_an_assumption_with_a_known_value_and_its_source(test2: Vehicle) -> None:
+    from model.estimate import estimate_vehicle
+    from model.recording import RecordingError, entries_from_mapping
+
+    rec = simulate_recording(test2, truth_entries(test2), seed=17)
+    known = {"HR2": {"value": test2.HR2, "source": "manufacturer data sheet 4711"}}
+    est = estimate_vehicle(rec.groups, dataclasses.replace(rec.entries, known_values=known), {"trailer": 2.3})
+    p = est.parameters["HR2"]
+    assert est.vehicle.HR2 == test2.HR2 and p.source == "supervisor" and "data sheet 4711" in p.rule
+    assert p.precision_rel == pytest.approx(0.02)
+    with pytest.raises(RecordingError, match="not an assumption"):
+        entries_from_mapping({"known_values": {"WAXL2": {"value": 1.0, "source": "x"}}})
+    with pytest.raises(RecordingError, match="source"):
+        entries_from_mapping({"known_values": {"HR2": {"value": 0.8}}})
