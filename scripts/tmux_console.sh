@@ -38,7 +38,7 @@ see "F12 E-STOP" 30
 see "Identify" 20
 echo "--- deck screen"; capture
 tm send-keys -t console F1
-see "Keys: Deck" 10
+see "Help: Deck" 10
 tm send-keys -t console Escape
 sleep 0.5  # a lone Escape is told from an Alt+key by its timeout
 tm send-keys -t console v

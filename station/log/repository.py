@@ -62,6 +62,8 @@ T = TypeVar("T")
 DB_FILE_MODE = 0o640  # owner writes, the station's group reads, others nothing
 SEAL_RETRIES = 5
 TILT_DIRECTIONS = ("up", "down", "hold")
+_SEAL_LOCKS: dict[str, threading.RLock] = {}
+_SEAL_LOCKS_GUARD = threading.Lock()
 SAMPLE_COLUMNS = (
     "seq",
     "t_s",
@@ -270,7 +272,10 @@ class LogRepository:
         self._writer_lock = writer_lock
         self._cleanup = cleanup
         self.source_path = source_path if source_path is not None else sqlite_path(str(engine.url))
-        self._seal_lock = threading.RLock()
+        # one sealing at a time per log in this process, whichever repository object does it (chain and anchor)
+        key = str(self.source_path) if self.source_path is not None else str(engine.url)
+        with _SEAL_LOCKS_GUARD:
+            self._seal_lock = _SEAL_LOCKS.setdefault(key, threading.RLock())
         self._anchored_upto = 0
         if anchor is not None and not read_only:
             self._anchored_upto = anchor.last_seq()
@@ -449,6 +454,8 @@ class LogRepository:
         """Append every seal not yet in the anchor file (an unwritable file is logged and retried next time)."""
         if self.anchor is None:
             return
+        # another repository of this process (same writer lock) may have anchored since: the file says how far
+        self._anchored_upto = max(self._anchored_upto, self.anchor.last_seq())
         with self.sessions() as s:
             rows = s.scalars(select(Seal).where(Seal.id > self._anchored_upto).order_by(Seal.id)).all()
             entries = [
