@@ -54,6 +54,12 @@ class TiltSamples:
     def __len__(self) -> int:
         return len(self.t_s)
 
+    @classmethod
+    def from_rows(cls, rows: Sequence[Sequence[Any]]) -> TiltSamples:
+        """From rows (t_s, theta_deg, high_front_n, high_rear_n, low_front_n, low_rear_n, direction), in order."""
+        cols = list(zip(*rows, strict=True)) if rows else [()] * 7
+        return cls(*(tuple(c) for c in cols))
+
     @property
     def high_n(self) -> tuple[float, ...]:
         return tuple(a + b for a, b in zip(self.high_front_n, self.high_rear_n, strict=True))

@@ -331,3 +331,18 @@ def wait_until(predicate: Any, clock: Clock, timeout_s: float) -> bool:
             return bool(predicate())
         time.sleep(0.002)
     return True
+
+
+def scenario_titles() -> list[tuple[str, str]]:
+    """(name, title) of every training scenario in config/scenarios, for the console's picker; a scenario file
+    that does not load is listed with its problem instead of its title."""
+    from sim import scenarios as sc
+
+    out: list[tuple[str, str]] = []
+    for name in sc.scenario_names():
+        try:
+            title = sc.load_scenario(name).title
+        except Exception as exc:  # noqa: BLE001 - a broken file is listed with its problem, not fatal
+            title = f"(cannot load: {getattr(exc, 'user_message', exc)})"
+        out.append((name, title))
+    return out

@@ -1413,16 +1413,7 @@ class LogSampleSink:
                 for r in self._logged.get(group_id, ())
                 if t0_s <= r[0] <= t1_s and r[6] in ("up", "hold", "down")
             ]
-        cols = list(zip(*rows, strict=True)) if rows else [()] * 7
-        return TiltSamples(
-            t_s=tuple(cols[0]),
-            theta_deg=tuple(cols[1]),
-            high_front_n=tuple(cols[2]),
-            high_rear_n=tuple(cols[3]),
-            low_front_n=tuple(cols[4]),
-            low_rear_n=tuple(cols[5]),
-            direction=tuple(cols[6]),
-        )
+        return TiltSamples.from_rows(rows)
 
 
 class RepositoryLog:

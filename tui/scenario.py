@@ -21,18 +21,10 @@ EMPTY_DECK = "-"
 
 
 def scenario_choices(directory: object = None) -> list[tuple[str, str]]:
-    """(name, title) of the scenarios in config/scenarios, the default first; [] when the sim is missing."""
-    try:
-        from sim import scenarios as sc  # tui may use the sim for training; station never does
-    except ImportError:
-        return []
-    out: list[tuple[str, str]] = []
-    for name in sc.scenario_names():
-        try:
-            title = sc.load_scenario(name).title
-        except Exception as exc:  # noqa: BLE001 - a broken file is listed with its problem, not fatal
-            title = f"(cannot load: {getattr(exc, 'user_message', exc)})"
-        out.append((name, title))
+    """(name, title) of the scenarios in config/scenarios, the default first."""
+    from station.hardware import scenario_titles  # the station's factory owns the simulator
+
+    out = scenario_titles()
     out.sort(key=lambda nt: (nt[0] != DEFAULT_SCENARIO, nt[0]))
     return out
 

@@ -1269,18 +1269,7 @@ class LogRepository:
             .where(*cond)
             .order_by(RawSample.seq, RawSample.id)
         ).all()
-        if not rows:
-            return None
-        cols = list(zip(*rows, strict=True))
-        return TiltSamples(
-            t_s=tuple(cols[0]),
-            theta_deg=tuple(cols[1]),
-            high_front_n=tuple(cols[2]),
-            high_rear_n=tuple(cols[3]),
-            low_front_n=tuple(cols[4]),
-            low_rear_n=tuple(cols[5]),
-            direction=tuple(cols[6]),
-        )
+        return TiltSamples.from_rows(rows) if rows else None
 
 
 
