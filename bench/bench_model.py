@@ -66,10 +66,11 @@ def _fold_set(n: int) -> list[Vehicle]:
     return out
 
 
-def _rate(vs: list[Vehicle]) -> float:
+def _rate(vs: list[Vehicle]) -> tuple[float, int]:
+    """Vehicles per second through the batch solver, and how many of them it found no wheel lift for."""
     t0 = time.perf_counter()
-    first_lift_many(vs)
-    return len(vs) / (time.perf_counter() - t0)
+    lift = first_lift_many(vs)
+    return len(vs) / (time.perf_counter() - t0), int(np.sum(~lift.converged))
 
 
 def speed() -> None:
@@ -81,14 +82,16 @@ def speed() -> None:
         t1.with_values(ZS3=t1.ZS3 * (1 + 0.05 * rng.standard_normal()), T3=t1.T3 * (1 + 0.01 * rng.standard_normal()))
         for _ in range(1000)
     ]
-    rate = _rate(vs)
-    folds = _rate(_fold_set(200))
+    rate, no_lift = _rate(vs)
+    folds, no_lift_folds = _rate(_fold_set(200))
     print("| solver (Test #1; arclength continuation, report conventions) | measured | target |")
     print("|---|---:|---:|")
     print(f"| exact to instability, default step {DEFAULT_STEP_DEG:g} deg, median | {exact:.1f} ms | <= 5 ms |")
     print(f"| incremental, step 0.1 deg, median | {inc:.1f} ms | - |")
-    print(f"| batch first wheel lift, 1000 perturbed Test #1 | {rate:.0f} vehicles/s | >= 5000 /s |")
-    print(f"| batch first wheel lift, 200 perturbed fold regressions | {folds:.0f} vehicles/s | - |")
+    print(f"| batch first wheel lift, 1000 perturbed Test #1 ({no_lift} without a lift) | {rate:.0f} vehicles/s "
+          "| >= 5000 /s |")  # fmt: skip
+    print(f"| batch first wheel lift, 200 perturbed fold regressions ({no_lift_folds} without a lift) "
+          f"| {folds:.0f} vehicles/s | - |")  # fmt: skip
     print()
 
 

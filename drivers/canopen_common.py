@@ -11,6 +11,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -62,6 +63,13 @@ class Clock(Protocol):
     def now_s(self) -> float: ...
 
     def sleep_s(self, dt_s: float) -> None: ...
+
+
+def timekeeping(clock: Any) -> AbstractContextManager[Any]:
+    """``with timekeeping(clock):`` around a thread's periodic loop on ``clock.sleep_s``: a simulated deck's
+    virtual clock then waits for the thread's work at each wake-up (sim/clock.py); other clocks ignore it."""
+    participant = getattr(clock, "participant", None)
+    return participant() if callable(participant) else nullcontext()
 
 
 class MonotonicClock:
@@ -168,7 +176,14 @@ class CanopenDevice:
 
     Subclasses call ``_start_supervision()`` once subscribed. Errors are counted, logged and passed to error
     listeners (from the canopen thread or the watchdog thread: keep listeners cheap).
+
+    A node the station has started (``nmt_start``, normally from ``configure()``) that reboots (power loss, a
+    watchdog reset) announces itself with its boot-up message and comes back PRE-OPERATIONAL with its defaults:
+    the driver resynchronises its counters (``_on_bootup``) and runs ``configure()`` again on a thread of its own
+    (SDO set-up, NMT start), unless the station stopped the node on purpose (``nmt_stop``).
     """
+
+    restart_on_bootup = True
 
     def __init__(
         self,
@@ -202,6 +217,8 @@ class CanopenDevice:
         self._watchdog: threading.Thread | None = None
         self._subscriptions: list[tuple[int, Any]] = []
         self._sample_counter: int | None = None
+        self._started = False  # the station wants the node OPERATIONAL (NMT start sent, no NMT stop since)
+        self._restarting = False
         self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
 
@@ -253,6 +270,34 @@ class CanopenDevice:
             logger.info("%s: heartbeat back", self.device)
         if state == 0:
             self.count("bootups")
+            self._on_bootup()
+            self._restart_after_bootup()
+
+    def _on_bootup(self) -> None:
+        """Hook (canopen thread, keep it cheap): the node rebooted; its counters start again."""
+        self._sample_counter = None
+
+    def _restart_after_bootup(self) -> None:
+        configure = getattr(self, "configure", None)
+        with self._lock:
+            if not (self.restart_on_bootup and self._started and callable(configure)) or self._restarting:
+                return
+            self._restarting = True
+
+        def restart() -> None:
+            try:
+                logger.warning("%s: node %d rebooted: configuring and starting it again", self.device, self.node_id)
+                configure()
+                self.count("restarts")
+            except DeviceError as exc:
+                self._report("restart_failed", exc)
+            except Exception as exc:  # noqa: BLE001 - reported, never raised on a helper thread
+                self._report("restart_failed", DeviceError(self.device, f"restart after boot-up failed: {exc}"))
+            finally:
+                with self._lock:
+                    self._restarting = False
+
+        threading.Thread(target=restart, name=f"{self.device}-restart", daemon=True).start()
 
     def _check_heartbeat(self) -> None:
         now = self.clock.now_s()
@@ -278,13 +323,14 @@ class CanopenDevice:
         self._watchdog.start()
 
     def _watch(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self._check_heartbeat()
-                self._supervise()
-            except Exception:  # noqa: BLE001 - keep watching
-                logger.exception("%s watchdog", self.device)
-            self.clock.sleep_s(WATCHDOG_CHECK_S)
+        with timekeeping(self.clock):
+            while not self._stop.is_set():
+                try:
+                    self._check_heartbeat()
+                    self._supervise()
+                except Exception:  # noqa: BLE001 - keep watching
+                    logger.exception("%s watchdog", self.device)
+                self.clock.sleep_s(WATCHDOG_CHECK_S)
 
     def _supervise(self) -> None:
         """Hook for subclasses: periodic checks in the watchdog thread."""
@@ -345,12 +391,15 @@ class CanopenDevice:
         )
 
     def nmt_start(self) -> None:
-        """NMT start remote node (OPERATIONAL)."""
+        """NMT start remote node (OPERATIONAL); a reboot of the node is followed by a restart from now on."""
+        self._started = True
         self.network.send_message(0x000, bytes([0x01, self.node_id]))
 
     def nmt_stop(self) -> None:
         """NMT stop remote node (STOPPED): a CiA 402 drive leaves OPERATIONAL and runs its abort-connection
-        reaction (0x6007); the frame needs nothing from the device's own transmitter."""
+        reaction (0x6007); the frame needs nothing from the device's own transmitter. A stopped node that reboots
+        is not started again (until the next ``nmt_start``)."""
+        self._started = False
         self.network.send_message(0x000, bytes([0x02, self.node_id]))
 
     # ---- health -------------------------------------------------------------------------------------------

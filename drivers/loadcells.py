@@ -290,6 +290,8 @@ class LoadCells:
         self.command_timeout_s = command_timeout_s
         self.clock = clock
         self.counters = LoadCellCounters()
+        self.bytes_consumed = 0  # bytes read and fully decoded (their samples delivered): a simulation paces on it
+        self.on_consumed: Callable[[], None] | None = None  # called after each chunk is consumed (a simulation's gate)
         self._decoder = FrameDecoder()
         self._map = self.channel_map.as_tuple()
         self._listeners: list[Callable[[PadLoads], None]] = []
@@ -366,11 +368,17 @@ class LoadCells:
         c.crc_errors = self._decoder.crc_errors
         c.garbage_bytes = self._decoder.garbage_bytes
         c.bad_frames = self._decoder.bad_frames
-        for fr in frames:
-            if isinstance(fr, DataFrame):
-                self._on_data(fr, t)
-            else:
-                self._on_reply(fr)
+        try:
+            for fr in frames:
+                if isinstance(fr, DataFrame):
+                    self._on_data(fr, t)
+                else:
+                    self._on_reply(fr)
+        finally:
+            self.bytes_consumed += len(data)
+            hook = self.on_consumed
+            if hook is not None:
+                hook()
 
     def _on_data(self, fr: DataFrame, host_t: float) -> None:
         c = self.counters

@@ -215,6 +215,15 @@ class SwitchStrip(CanopenDevice):
         self.nmt_start()
         self.wait_for_heartbeat(max(1.0, 5 * self.heartbeat_ms / 1000.0))
 
+    def _on_bootup(self) -> None:
+        """The strip rebooted: its scan time and counter start from zero again (not reordered images), and its
+        input image is unknown until every input TPDO has come again."""
+        super()._on_bootup()
+        with self._rx_lock:
+            self._time_raw = None
+            self._pending.clear()
+            self._seen.clear()
+
     # ---- reception -----------------------------------------------------------------------------------------
     def _on_tpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         p = self._by_cob.get(can_id)

@@ -886,10 +886,13 @@ def analyse(
     worst = sum(t.effect_g for t in tornado if math.isfinite(t.effect_g))
     unsolved = len(draws) - mc.size
     if unsolved:
-        notes.append(f"{unsolved} of {len(draws)} Monte Carlo draws had no static solution and are left out")
+        notes.append(
+            f"{unsolved} of {len(draws)} Monte Carlo draws reach no wheel lift in the roll model (their path of"
+            " equilibria ends first) and are left out"
+        )
     unsolved_t = [t.parameter for t in tornado if not math.isfinite(t.effect_g)]
     if unsolved_t:
-        notes.append("no static solution at the +/- precision of " + ", ".join(unsolved_t))
+        notes.append("the roll model reaches no wheel lift at the +/- precision of " + ", ".join(unsolved_t))
     # an interval that leaves out more than 5% of the draws is not a 95% interval: refer instead of deciding
     trusted = mc.size >= 20 and unsolved <= 0.05 * len(draws)
     verdict = verdict_for(interval, limit.limit_g, opts.policy) if trusted else "REFER"

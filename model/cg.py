@@ -36,12 +36,12 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
-from scipy import stats
 
 from .inputs import UserInputError
 from .units import DEG
@@ -198,8 +198,53 @@ def correct_pad_tare(theta_rad: ArrayLike, load: ArrayLike, tare: float) -> Floa
     return np.asarray(load, dtype=float) - tare * np.cos(np.asarray(theta_rad, dtype=float))
 
 
+def _t_abs_cdf(t: float, dof: int) -> float:
+    """P(|T| < t) for Student's t with integer dof >= 1: the exact finite series (Abramowitz & Stegun 26.7.3-4)."""
+    th = math.atan(t / math.sqrt(dof))
+    c2 = math.cos(th) ** 2
+    term = total = 1.0
+    if dof % 2 == 0:
+        for k in range(1, dof // 2):
+            term *= c2 * (2 * k - 1) / (2 * k)
+            total += term
+        return math.sin(th) * total
+    if dof == 1:
+        return 2.0 * th / math.pi
+    for k in range(1, (dof - 1) // 2):
+        term *= c2 * (2 * k) / (2 * k + 1)
+        total += term
+    return 2.0 / math.pi * (th + math.sin(th) * math.cos(th) * total)
+
+
+def t_quantile(p: float, dof: int) -> float:
+    """Quantile p (> 0.5) of Student's t with integer dof >= 1, to ~1e-13 relative (scipy.stats would cost a second
+    of import on every `station` command): Newton on the exact CDF below 1000 dof, the Cornish-Fisher expansion to
+    1/dof^4 (A&S 26.7.5, error < 1e-14 there) above."""
+    if dof >= 1000:
+        x = NormalDist().inv_cdf(p)
+        x2 = x * x
+        g1 = (x2 + 1) * x / 4
+        g2 = ((5 * x2 + 16) * x2 + 3) * x / 96
+        g3 = (((3 * x2 + 19) * x2 + 17) * x2 - 15) * x / 384
+        g4 = ((((79 * x2 + 776) * x2 + 1482) * x2 - 1920) * x2 - 945) * x / 92160
+        n = float(dof)
+        return x + g1 / n + g2 / n**2 + g3 / n**3 + g4 / n**4
+    target = 2.0 * p - 1.0
+    log_c = math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2) - 0.5 * math.log(dof * math.pi)
+    t = 2.0
+    for _ in range(100):
+        slope = 2.0 * math.exp(log_c - (dof + 1) / 2 * math.log1p(t * t / dof))  # d P(|T| < t) / dt
+        t_new = t - (_t_abs_cdf(t, dof) - target) / slope
+        if t_new <= 0.0:
+            t_new = 0.5 * t
+        if abs(t_new - t) <= 1e-13 * t_new:
+            return t_new
+        t = t_new
+    return t
+
+
 def _t95(dof: int) -> float:
-    return float(stats.t.ppf(0.975, dof)) if dof > 0 else math.inf
+    return t_quantile(0.975, dof) if dof > 0 else math.inf
 
 
 def _ols(x: FloatArray, y: FloatArray, intercept: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -327,7 +372,7 @@ def rigid_body_check(
         span = float(x.max() - x.min())
         change = float(2.0 * coef[2] * span / slope) if slope != 0 else math.inf
     runs_z = _runs_z(res)
-    t_crit = float(stats.t.ppf(0.995, max(dof, 1)))
+    t_crit = t_quantile(0.995, max(dof, 1))
     if abs(quad_t) > t_crit and abs(change) > tol:
         return RigidBodyCheck(
             False,

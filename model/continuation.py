@@ -5,9 +5,11 @@ coordinates; tilt mode: the deck angle and the 15 coordinates). It is followed b
 (angles in rad, lengths in m, 1 g counted as ARC_WEIGHT_A rad), so that it goes on where the trailer roll turns
 back (a fold: the trailer roll peaks while the fifth wheel works through its lash) and "no equilibrium" only
 means the solution set really ends. Each step: tangent predictor, Newton corrector on the hyperplane normal to the
-tangent, residual below 1e-11 relative. A wheel lift between two points is located by Newton on the equations plus
-"lift margin = 0" (16 x 16), with bisection on the hyperplane offset as the fallback, so it does not depend on the
-step.
+tangent, residual below 1e-11 relative. The tangent keeps the sign of det [J / w; t] (`orientation`), not merely its
+agreement with the previous tangent: where a law's kink turns the path by more than 90 degrees (the fifth wheel
+reaching its separation moment) the latter points the follower back down the path it came. A wheel lift between
+two points is located by Newton on the equations plus "lift margin = 0" (16 x 16), with bisection on the hyperplane
+offset as the fallback, so it does not depend on the step.
 """
 
 from __future__ import annotations
@@ -75,12 +77,18 @@ def newton_augmented_j(
     """newton_augmented, also returning the equations' Jacobian (15,16) at the result."""
     x = x.copy()
 
+    sc = system.scale
+
     def ev(xx: Array) -> tuple[Array, Array, float]:
         G, J = system.residual_jacobian(xx)
         r, g = extra(xx)
-        F = np.append(G, r * system.scale)
-        A = np.vstack([J, g * system.scale])
-        return F, A, float(np.max(np.abs(F))) / system.scale
+        F = np.empty(N_X)
+        F[:-1] = G
+        F[-1] = r * sc
+        A = np.empty((N_X, N_X))
+        A[:-1] = J
+        A[-1] = g * sc
+        return F, A, float(np.abs(F).max()) / sc
 
     F, A, err = ev(x)
     for _ in range(max_iter):
@@ -128,6 +136,13 @@ def tangent(J: Array, prev: Array, w: Array) -> Array:
     return t / float(np.linalg.norm(t))
 
 
+def orientation(J: Array, t: Array, w: Array) -> float:
+    """Sign of det [J / w; t]: the path's orientation, which the tangent keeps through folds and through the corners
+    of the piecewise laws alike (where the Jacobian jumps and the path may turn by more than 90 degrees, so that the
+    tangent's agreement with the previous one no longer tells forward from back)."""
+    return 1.0 if float(np.linalg.det(np.vstack([J / w, t]))) >= 0.0 else -1.0
+
+
 def initial_step(t: Array, step: float, param: int, w: Array) -> float:
     """Arclength step that advances x[param] by `step` where the path is regular, but x[0] (the acceleration, g,
     or the deck angle, rad) by at most MAX_STEP_X0 (a stiff vehicle barely rolls)."""
@@ -152,6 +167,7 @@ class Follower:
         e[param] = 1.0
         _, J = system.residual_jacobian(x0)
         t = tangent(J, e, self.w)
+        self.orient = orientation(J, t, self.w)
         self.point = PathPoint(x0, t)
         self.ds0 = initial_step(t, step, param, self.w)
         self.ds = self.ds0
@@ -185,6 +201,7 @@ class Follower:
             if ok:
                 try:
                     t = tangent(J, pt.t, self.w)
+                    t = t * self.orient * orientation(J, t, self.w)
                 except np.linalg.LinAlgError:
                     t = pt.t
                 # the step must progress along the path's own direction at its end; a chord against the new
@@ -232,6 +249,7 @@ class Follower:
                 _, x, J, t, ds = best
                 try:
                     t_new = tangent(J, t, self.w)
+                    self.orient = orientation(J, t_new, self.w)  # the corner's choice of direction re-bases it
                 except np.linalg.LinAlgError:
                     t_new = t
                 new = PathPoint(x, t_new)

@@ -34,7 +34,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -134,6 +134,10 @@ class ModelArrays:
     msep: Array  # (N,) fifth wheel separation moment W5*FWR, N.m
     load_scale: Array  # (N,) factor on every weight (cos(theta) in tilt mode, else 1)
     conventions: str = DEFAULT_CONVENTIONS  # name of the Conventions the arrays were built with
+    # the three axles' spring tables padded to one length along their last segments (N,3,K), for `equations`;
+    # None: built from spring_d / spring_f when needed
+    spring_dp: Array | None = None
+    spring_fp: Array | None = None
 
     @property
     def n(self) -> int:
@@ -141,8 +145,6 @@ class ModelArrays:
 
     def scaled_loads(self, factor: Array | float) -> ModelArrays:
         """The same vehicles with every gravity load multiplied by `factor` (N,) (tilt mode: cos theta)."""
-        from dataclasses import replace
-
         return replace(self, load_scale=np.asarray(factor, dtype=float) * np.ones(self.n))
 
 
@@ -248,7 +250,38 @@ def model_arrays(vehicles: Sequence[Vehicle], conv: str | Conventions | None = N
         load_scale=np.ones(n),
         conventions=cv.name,
     )
-    return arrays
+    dp, fp = _pad_axles(arrays.spring_d, arrays.spring_f)
+    return replace(arrays, spring_dp=dp, spring_fp=fp)
+
+
+def _pad_axles(sd: Sequence[Array], sf: Sequence[Array]) -> tuple[Array, Array]:
+    """The axles' spring tables (N,K_i) padded to one length K along their last segments: (N,3,K) each."""
+    k = max(d.shape[1] for d in sd)
+    n = sd[0].shape[0]
+    dp, fp = np.empty((n, 3, k)), np.empty((n, 3, k))
+    for i in range(3):
+        d, f = sd[i], sf[i]
+        ki = d.shape[1]
+        dp[:, i, :ki], fp[:, i, :ki] = d, f
+        if ki < k:
+            ext = 0.1 * np.arange(1, k - ki + 1)
+            slope = (f[:, -1] - f[:, -2]) / (d[:, -1] - d[:, -2])
+            dp[:, i, ki:] = d[:, -1:] + ext
+            fp[:, i, ki:] = f[:, -1:] + slope[:, None] * ext
+    return dp, fp
+
+
+def _spring_pairs(P: ModelArrays, delta: Array) -> tuple[Array, Array]:
+    """Force (N) and stiffness (N/m) of the springs at compressions delta (N,3,2) (outside, inside per axle)."""
+    dp, fp = (P.spring_dp, P.spring_fp) if P.spring_dp is not None else _pad_axles(P.spring_d, P.spring_f)
+    assert fp is not None
+    n, _, k = dp.shape
+    seg = (delta[..., None] >= dp[:, :, None, 1 : k - 1]).sum(axis=3)  # segment 0 .. k-2 holding delta
+    at = np.arange(0, 3 * n * k, k).reshape(n, 3, 1) + seg
+    dpf, fpf = dp.reshape(-1), fp.reshape(-1)
+    d0, f0 = dpf[at], fpf[at]
+    stiff = (fpf[at + 1] - f0) / (dpf[at + 1] - d0)
+    return f0 + (delta - d0) * stiff, stiff
 
 
 # --- backends: the equations are written once, for floats (one vehicle, fast) or numpy columns (batch) ---
@@ -579,7 +612,6 @@ def generic_equations(
 _FILL_CACHE: dict[tuple[tuple[int, int], ...], tuple[Array, Array]] = {}
 
 
-_AX = np.arange(3)
 _OUT3 = np.array(OUTSIDE, dtype=float)[None, None, :]
 
 
@@ -602,10 +634,10 @@ def equations(P: ModelArrays, z: Array, want_jacobian: bool = True) -> tuple[Arr
     r = p - u
     cr, sr = np.cos(r), np.sin(r)
     S = P.S
-    Fo, Ko, Fi, Ki = (np.empty((n, 3)) for _ in range(4))
-    for i in range(3):
-        Fo[:, i], Ko[:, i] = spring_force(P.spring_d[i], P.spring_f[i], P.d0s[:, i] - s[:, i] + S[:, i] * sr[:, i])
-        Fi[:, i], Ki[:, i] = spring_force(P.spring_d[i], P.spring_f[i], P.d0s[:, i] - s[:, i] - S[:, i] * sr[:, i])
+    base = P.d0s - s
+    Ssr = S * sr
+    Fs, Ks = _spring_pairs(P, np.stack([base + Ssr, base - Ssr], axis=2))
+    Fo, Fi, Ko, Ki = Fs[:, :, 0], Fs[:, :, 1], Ks[:, :, 0], Ks[:, :, 1]
     couple = (Fo - Fi) * S * cr
     W, SW, Q = P.W * ls, P.SW * ls, P.Q * ls
     lev = SW * (P.HR + s) + P.WU * ls * P.R
@@ -624,42 +656,46 @@ def equations(P: ModelArrays, z: Array, want_jacobian: bool = True) -> tuple[Arr
     Garr = G.reshape(n, 15)
     if not want_jacobian:
         return Garr, None
-    J = np.zeros((n, 3, 5, N_Z))
-    col = 1 + 5 * _AX  # column of y per axle
+    # each axle's block (equation y h u s p) x (variable a y h u s p), then placed in the (N,15,16) Jacobian
+    B = np.zeros((n, 3, 5, 6))
     kX = (kon * X).sum(axis=2)
     out_k = (kon * _OUT3).sum(axis=2)
     Hrr = (Ko + Ki) * S * S * cr * cr - (Fo - Fi) * S * sr + P.krs
     H_sp = -(Ko - Ki) * S * cr
     H_su = -H_sp - SW * (a * cu + su)
-    J[:, _AX, 0, col] = kyt
-    J[:, _AX, 0, 0] = -W
-    J[:, _AX, 1, col] = out_k * su
-    J[:, _AX, 1, col + 1] = kon.sum(axis=2)
-    J[:, _AX, 1, col + 2] = -kX
-    J[:, _AX, 2, col] = -kyt * h + (_OUT3 * (-kon * su3 * X - F * cu3)).sum(axis=2)
-    J[:, _AX, 2, col + 1] = -kX - kyt * y
-    J[:, _AX, 2, col + 2] = (
+    B[:, :, 0, 1] = kyt
+    B[:, :, 0, 0] = -W
+    B[:, :, 1, 1] = out_k * su
+    B[:, :, 1, 2] = kon.sum(axis=2)
+    B[:, :, 1, 3] = -kX
+    B[:, :, 2, 1] = -kyt * h + (_OUT3 * (-kon * su3 * X - F * cu3)).sum(axis=2)
+    B[:, :, 2, 2] = -kX - kyt * y
+    B[:, :, 2, 3] = (
         kovt + (kon * X * X - F * (d0t[:, :, None] * cu3 + x * su3)).sum(axis=2) + Hrr + lev * (a * su - cu)
     )
-    J[:, _AX, 2, col + 3] = H_su
-    J[:, _AX, 2, col + 4] = -Hrr
-    J[:, _AX, 2, 0] = -lev * cu
-    J[:, _AX, 3, col + 2] = H_su
-    J[:, _AX, 3, col + 3] = Ko + Ki
-    J[:, _AX, 3, col + 4] = H_sp
-    J[:, _AX, 3, 0] = -SW * su
-    J[:, _AX, 4, col + 2] = -Hrr
-    J[:, _AX, 4, col + 3] = H_sp
-    J[:, _AX, 4, col + 4] = Hrr + Q * (a * sp - cp)
-    J[:, _AX, 4, 0] = -Q * cp
+    B[:, :, 2, 4] = H_su
+    B[:, :, 2, 5] = -Hrr
+    B[:, :, 2, 0] = -lev * cu
+    B[:, :, 3, 3] = H_su
+    B[:, :, 3, 4] = Ko + Ki
+    B[:, :, 3, 5] = H_sp
+    B[:, :, 3, 0] = -SW * su
+    B[:, :, 4, 3] = -Hrr
+    B[:, :, 4, 4] = H_sp
+    B[:, :, 4, 5] = Hrr + Q * (a * sp - cp)
+    B[:, :, 4, 0] = -Q * cp
+    B[:, 0, 4, 5] += k_fr
+    B[:, 1, 4, 5] += k_fr + k_5
+    B[:, 2, 4, 5] += k_5
+    J = np.zeros((n, 3, 5, N_Z))
+    J[:, :, :, 0] = B[:, :, :, 0]
+    for i in range(3):
+        J[:, i, :, 1 + 5 * i : 6 + 5 * i] = B[:, i, :, 1:]
     v1, v2, v3 = zi(0, 4), zi(1, 4), zi(2, 4)
-    J[:, 0, 4, v1] += k_fr
-    J[:, 0, 4, v2] -= k_fr
-    J[:, 1, 4, v1] -= k_fr
-    J[:, 1, 4, v2] += k_fr + k_5
-    J[:, 1, 4, v3] -= k_5
-    J[:, 2, 4, v2] -= k_5
-    J[:, 2, 4, v3] += k_5
+    J[:, 0, 4, v2] = -k_fr
+    J[:, 1, 4, v1] = -k_fr
+    J[:, 1, 4, v3] = -k_5
+    J[:, 2, 4, v2] = -k_5
     return Garr, J.reshape(n, N_EQ, N_Z)
 
 
@@ -680,15 +716,18 @@ def equations_generic(P: ModelArrays, z: Array, want_jacobian: bool = True) -> t
     return Garr, J
 
 
-def _fill(jac: dict[tuple[int, int], Any]) -> Array:
-    """The dense (15,16) Jacobian from its scalar entries (the index arrays of a key order are cached)."""
-    keys = tuple(jac)
-    idx = _FILL_CACHE.get(keys)
-    if idx is None:
-        idx = _FILL_CACHE[keys] = (np.array([k[0] for k in keys]), np.array([k[1] for k in keys]))
-    J = np.zeros((N_EQ, N_Z))
-    J[idx] = list(jac.values())
-    return J
+_FILL_FLAT: dict[tuple[tuple[int, ...], ...], Array] = {}
+
+
+def _fill(jac: dict[tuple[int, int], Any], slots: tuple[tuple[int, ...], ...]) -> Array:
+    """The dense (15,16) Jacobian from the scalar entries generic_equations stored for a vehicle whose loaded tyre
+    slots are `slots`: their order depends on nothing else, so its flat indices are cached per slots."""
+    flat = _FILL_FLAT.get(slots)
+    if flat is None or flat.size != len(jac):
+        flat = _FILL_FLAT[slots] = np.array([e * N_Z + v for e, v in jac])
+    J = np.zeros(N_EQ * N_Z)
+    J[flat] = np.fromiter(jac.values(), float, len(jac))
+    return J.reshape(N_EQ, N_Z)
 
 
 def _contact_offsets(C: Columns, i: int, y: float, u: float) -> list[float]:
@@ -711,7 +750,7 @@ class ScalarSystem:
     def residual_jacobian(self, z: Array, regime: Array | None = None) -> tuple[Array, Array]:
         jac: dict[tuple[int, int], Any] = {}
         G = generic_equations(_FloatOps, self.C, z.tolist(), jac, None if regime is None else regime.tolist())
-        return np.array(G), _fill(jac)
+        return np.array(G), _fill(jac, self.C.slots)
 
     def deflections(self, z: Array) -> list[list[float]]:
         """Tyre deflections per axle and slot (3 x 4), m (negative: off the ground)."""
@@ -902,29 +941,30 @@ def newton(
     return z, done
 
 
-def _subset(P: ModelArrays, mask: Index) -> ModelArrays:
-    if mask.all():
+def _subset(P: ModelArrays, rows: Index) -> ModelArrays:
+    """P's vehicles at the increasing indices `rows`."""
+    if rows.size == P.n:
         return P
     kw: dict[str, Any] = {}
     for name in P.__dataclass_fields__:
         val = getattr(P, name)
         if isinstance(val, tuple):
-            kw[name] = tuple(x[mask] for x in val)
+            kw[name] = tuple(x[rows] for x in val)
         elif isinstance(val, np.ndarray):
-            kw[name] = val[mask]
+            kw[name] = val[rows]
         else:
             kw[name] = val
     return ModelArrays(**kw)
 
 
 def subset(P: ModelArrays, mask: Index) -> ModelArrays:
-    """The vehicles of P selected by a boolean mask or index array."""
+    """The vehicles of P selected by a boolean mask or index array (in P's order, each once)."""
     m = np.asarray(mask)
-    if m.dtype != bool:
-        b = np.zeros(P.n, dtype=bool)
-        b[m] = True
-        m = b
-    return _subset(P, m)
+    if m.dtype == bool:
+        return _subset(P, np.flatnonzero(m))
+    if m.ndim == 1 and (m.size < 2 or bool(np.all(m[1:] > m[:-1]))):
+        return _subset(P, m)
+    return _subset(P, np.unique(m))
 
 
 def repeat(P: ModelArrays, n: int) -> ModelArrays:

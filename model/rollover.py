@@ -21,10 +21,12 @@ import numpy as np
 from . import rollmodel as rm
 from .continuation import (
     CORRECTOR_ITER,
+    END_LIFT_MARGIN,
     LIFT_TOL,
     LOCATE_FRACTION,
     MAX_DEVIATION,
     MIN_STEP_FRACTION,
+    RETRACE_COS,
     TOL,
     arc_weights,
     dips_many,
@@ -362,15 +364,18 @@ def _newton_rows(
     lam = np.ones(n)
     dx = np.zeros_like(x)
     fresh = np.ones(n, dtype=bool)  # dx must be (re)computed from the current Jacobian
+    act, Pact = all_idx, P
     for _ in range(max_iter):
         if done.all():
             break
-        act = np.flatnonzero(~done)
+        now = np.flatnonzero(~done)
+        if now.size != act.size:  # the rows still iterating only ever shrink
+            act, Pact = now, rm.subset(P, now)
         new = act[fresh[act]]
         if new.size:
             dx[new] = rm.solve_each(A[new], -F[new])
         trial = x[act] + lam[act, None] * dx[act]
-        nF, nA, ne = ev(rm.subset(P, act), act, trial)
+        nF, nA, ne = ev(Pact, act, trial)
         better = (ne < err[act]) | (lam[act] <= 1.0 / 8)
         k = act[better]
         x[k], F[k], A[k], err[k] = trial[better], nF[better], nA[better], ne[better]
@@ -383,12 +388,108 @@ def _newton_rows(
     return x, done & np.isfinite(err), A[:, :15, :]
 
 
-def _batch_tangents(J: np.ndarray, prev: np.ndarray, w: np.ndarray) -> np.ndarray:
+def _batch_tangents(J: np.ndarray, prev: np.ndarray, w: np.ndarray, orient: np.ndarray | None = None) -> np.ndarray:
+    """Unit tangents (m,16) (scaled variables) at Jacobians J (m,15,16); with `orient` (m,) the sign of
+    det [J / w; t] each must keep (continuation.orientation), else along `prev`."""
     A = np.concatenate([J / w, prev[:, None, :]], axis=1)
     b = np.zeros((J.shape[0], 16))
     b[:, -1] = 1.0
     t = rm.solve_each(A, b)
-    return t / np.linalg.norm(t, axis=1)[:, None]
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    if orient is not None:
+        t *= (orient * _orientations(J, t, w))[:, None]
+    return t
+
+
+def _orientations(J: np.ndarray, t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """continuation.orientation for a stack: sign of det [J / w; t] (m,)."""
+    d = np.linalg.det(np.concatenate([J / w, t[:, None, :]], axis=1))
+    return np.where(d >= 0.0, 1.0, -1.0)
+
+
+def _plane(c: np.ndarray, target: np.ndarray) -> object:
+    """The hyperplane rows c . x = target as an extra row for _newton_rows."""
+
+    def f(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.einsum("ij,ij->i", c[idx], xx) - target[idx], c[idx]
+
+    return f
+
+
+def _lift_at_end(P: rm.ModelArrays, x: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As equilibrium_path where a path ends or turns a corner: a wheel this close to lifting (margin below
+    END_LIFT_MARGIN) lifts right there, located by Newton from the last point. Returns (rows with such a lift
+    located (k,), their states (k,16), the lifting axle 0-2 (k,))."""
+    rows = np.flatnonzero((m < END_LIFT_MARGIN).any(axis=1))
+    if rows.size == 0:
+        return rows, np.zeros((0, rm.N_Z)), rows
+    ax = np.argmin(m[rows], axis=1)
+
+    def margin(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _batch_margin(Ps, xx, ax[idx])
+
+    ze, ok, _ = _newton_rows(rm.subset(P, rows), x[rows], margin, 30)
+    return rows[ok], ze[ok], ax[ok]
+
+
+def _batch_turn(
+    P: rm.ModelArrays, x: np.ndarray, t_in: np.ndarray, ds0: np.ndarray, w: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """continuation.Follower._turn_corner for m paths at once: where no hyperplane ahead of the incoming tangent
+    cuts the path (a corner of the laws turning it by more than 90 degrees), step along the null direction of the
+    Jacobian a little past the kink, in the orientation that turns least without retracing the incoming path.
+    Returns (turned (m,) bool, new states, the directions taken, the tangents there, the steps, their
+    orientations)."""
+    m = P.n
+    _, J0 = rm.equations(P, x)
+    assert J0 is not None
+    best = np.full(m, -np.inf)
+    x_out, t_dir, ds_out = x.copy(), t_in.copy(), np.zeros(m)
+    h = ds0 * MIN_STEP_FRACTION
+    for reach in (2.0, 8.0, 32.0):
+        rows = np.flatnonzero(~np.isfinite(best))
+        if rows.size == 0:
+            break
+        probe = x[rows] + (reach * h[rows])[:, None] * t_in[rows] / w
+        _, J1 = rm.equations(rm.subset(P, rows), probe)
+        assert J1 is not None
+        j0 = J0[rows]
+        same = np.all((J1 == 0) == (j0 == 0), axis=(1, 2)) & (
+            np.max(np.abs(J1 - j0), axis=(1, 2)) <= 1e-9 * np.max(np.abs(j0), axis=(1, 2))
+        )
+        rows, J1 = rows[~same], J1[~same]  # the same regime: no kink within reach
+        if rows.size == 0:
+            continue
+        t_far = np.linalg.svd(J1 / w)[2][:, -1, :]
+        for sign in (1.0, -1.0):
+            tc = sign * t_far
+            pending = np.einsum("ij,ij->i", tc, t_in[rows]) >= -RETRACE_COS  # not back along the way we came
+            for frac in (1.0 / 8, 1.0 / 32):
+                k = np.flatnonzero(pending)
+                if k.size == 0:
+                    break
+                r = rows[k]
+                dsk = ds0[r] * frac
+                c = tc[k] * w
+                target = np.einsum("ij,ij->i", c, x[r]) + dsk
+                xn, ok, _ = _newton_rows(
+                    rm.subset(P, r), x[r] + dsk[:, None] * tc[k] / w, _plane(c, target), CORRECTOR_ITER
+                )
+                d = (xn - x[r]) * w
+                cos_in = np.einsum("ij,ij->i", d, t_in[r]) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+                better = ok & (cos_in >= -RETRACE_COS) & (cos_in > best[r])
+                rb = r[better]
+                best[rb], x_out[rb], t_dir[rb], ds_out[rb] = cos_in[better], xn[better], tc[k][better], dsk[better]
+                pending[k[ok]] = False
+    turned = np.isfinite(best)
+    t_new = t_dir.copy()
+    orient = np.ones(m)
+    if turned.any():
+        _, Jn = rm.equations(rm.subset(P, turned), x_out[turned])
+        assert Jn is not None
+        t_new[turned] = _batch_tangents(Jn, t_dir[turned], w)
+        orient[turned] = _orientations(Jn, t_new[turned], w)  # the corner's choice of direction re-bases it
+    return turned, x_out, t_dir, t_new, ds_out, orient
 
 
 def first_lift_many(
@@ -398,8 +499,9 @@ def first_lift_many(
     conventions: str | rm.Conventions | None = None,
 ) -> BatchLift:
     """First wheel lift of many vehicles, vectorised: the same arclength continuation and lift location as
-    solve_exact, for all vehicles at once; the few it cannot finish (a corner of the laws, a lift placed off its
-    step, a path that ends) are finished by the single-vehicle continuation. Vehicles given as ModelArrays keep the
+    solve_exact, for all vehicles at once, turning the corners of the laws (and ending at a lift that is one) as
+    the single-vehicle follower does; the few it cannot finish (a lift placed off its step, a corner it cannot
+    turn) are finished by the single-vehicle continuation. Vehicles given as ModelArrays keep the
     conventions they were built with. A vehicle whose path ends before any wheel lifts has no threshold (NaN,
     axle 0, not converged)."""
     if isinstance(vehicles, rm.ModelArrays):
@@ -418,6 +520,7 @@ def first_lift_many(
     e = np.zeros((n, 16))
     e[:, rm.IDX_P3] = 1.0
     t = _batch_tangents(J, e, w)
+    orient = _orientations(J, t, w)
     ds0 = np.array([initial_step(t[k], step, rm.IDX_P3, w) for k in range(n)])
     ds = ds0.copy()
     m = rm.lift_margins(P, z)
@@ -425,12 +528,9 @@ def first_lift_many(
     bracket = np.zeros(n, dtype=bool)
     lo_z, lo_t, hi_z, br_ds = z.copy(), t.copy(), z.copy(), ds.copy()
     end_at = np.zeros(n, dtype=bool)  # bracket is the end of the path, right at a lift
-
-    def plane(c: np.ndarray, target: np.ndarray) -> object:
-        def f(Ps: rm.ModelArrays, idx: np.ndarray, xx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return np.einsum("ij,ij->i", c[idx], xx) - target[idx], c[idx]
-
-        return f
+    at_corner = np.zeros(n, dtype=bool)  # first lift located where the path ends or turns a corner
+    corner_z = np.zeros((n, rm.N_Z))
+    corner_axle = np.zeros(n, dtype=int)
 
     for _ in range(int(8 * max_trailer_roll_deg / step_deg) + 400):
         idx = np.flatnonzero(active)
@@ -440,20 +540,34 @@ def first_lift_many(
         pred = z[idx] + ds[idx, None] * t[idx] / w
         c = t[idx] * w
         target = np.einsum("ij,ij->i", c, z[idx]) + ds[idx]
-        zn, okn, Jn = _newton_rows(Pa, pred, plane(c, target), CORRECTOR_ITER)
+        zn, okn, Jn = _newton_rows(Pa, pred, _plane(c, target), CORRECTOR_ITER)
         dev = np.linalg.norm((zn - pred) * w, axis=1)
         at_min = ds[idx] <= ds0[idx] * MIN_STEP_FRACTION
         okn &= (dev <= MAX_DEVIATION * ds[idx]) | at_min
         # the new tangents, and the scalar follower's check that the step did not jump a corner (facing back)
         t_new = np.zeros_like(zn)
         if okn.any():
-            t_new[okn] = _batch_tangents(Jn[okn], t[idx[okn]], w)
+            t_new[okn] = _batch_tangents(Jn[okn], t[idx[okn]], w, orient[idx[okn]])
         okn &= (np.einsum("ij,ij->i", (zn - z[idx]) * w, t_new) > 0.0) | at_min
         bad = idx[~okn]
         ds[bad] *= 0.5
         ended = bad[ds[bad] < ds0[bad] * MIN_STEP_FRACTION]
-        active[ended] = False
-        # (a path that ends here, e.g. at a corner of the laws, is finished by the single-vehicle continuation)
+        if ended.size:
+            # as the single-vehicle follower: a wheel at the edge of lifting lifts at the corner; else the corner
+            # is turned and the step joins this round's accepted ones (a path that still ends is finished by the
+            # single-vehicle continuation)
+            Pe = rm.subset(P, ended)
+            lr, lz, la = _lift_at_end(Pe, z[ended], m[ended])
+            v = ended[lr]
+            at_corner[v], corner_z[v], corner_axle[v], active[v] = True, lz, la, False
+            rest = np.setdiff1d(ended, v)
+            if rest.size:
+                tr, xt, tdir, tt, dst, ort = _batch_turn(rm.subset(P, rest), z[rest], t[rest], ds0[rest], w)
+                active[rest[~tr]] = False
+                v = rest[tr]
+                pos = np.searchsorted(idx, v)
+                zn[pos], t_new[pos], okn[pos] = xt[tr], tt[tr], True
+                ds[v], t[v], orient[v] = dst[tr], tdir[tr], ort[tr]
         gi = idx[okn]
         zg = zn[okn]
         Pg = rm.subset(Pa, okn)
@@ -528,7 +642,10 @@ def first_lift_many(
     # the single-vehicle continuation (which also turns the corners of the laws) for: a crossing the augmented
     # Newton did not place inside its step (a vehicle with two crossings must take the earliest: an invalid one may
     # be the earlier), and a path that ended before any lift
-    redo = set(np.flatnonzero(~bracket).tolist()) | {int(v) for v in bi if not converged[v]}
+    vc = np.flatnonzero(at_corner)
+    ay[vc], roll[vc] = corner_z[vc, rm.IDX_A], corner_z[vc, rm.IDX_P3]
+    axle[vc], converged[vc] = corner_axle[vc] + 1, True
+    redo = set(np.flatnonzero(~bracket & ~at_corner).tolist()) | {int(v) for v in bi if not converged[v]}
     if bi.size:
         redo |= {int(vb[k]) for k in np.flatnonzero(~valid)}
     for v in sorted(redo):

@@ -92,15 +92,18 @@ class SimCanDevice:
         logger.info("sim %s %s", self.name, "silent" if silent else "back on the bus")
 
     def tick(self, t_s: float) -> None:
-        self._set_silent(self.faults.is_silent(self.name))
-        if self.nmt_state == 0 or not self._booted:  # NMT reset node / reset communication
+        silent = self.faults.is_silent(self.name)
+        if silent != self._silent:
+            self._set_silent(silent)
+        nmt = self.node.nmt
+        if nmt._state == 0 or not self._booted:  # NMT reset node / reset communication
             self.boot(t_s)
         if self.heartbeat_s > 0 and t_s >= self._next_heartbeat_s:
-            self._send(0x700 + self.node_id, bytes([self.nmt_state]))
+            self._send(0x700 + self.node_id, bytes([int(nmt._state)]))
             self._next_heartbeat_s += self.heartbeat_s
             if self._next_heartbeat_s <= t_s:
                 self._next_heartbeat_s = t_s + self.heartbeat_s
-        if self.nmt_state == 5:
+        if nmt._state == 5:
             self.tick_operational(t_s)
 
     def tick_operational(self, t_s: float) -> None:

@@ -15,7 +15,7 @@ import math
 import threading
 import time
 import uuid
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +24,7 @@ import canopen
 
 from drivers.kinematics import DeckGeometry, DeckKinematics
 from sim.can_devices import SimCanDevice, SimInclinometer, SimJackDrive
+from sim.clock import DUE_EPS_S, GatedVirtualBus, HandledCounter, SimClock
 from sim.faults import Fault, FaultKind, FaultState
 from sim.jack import Jack, JackLimits
 from sim.world import InclinometerMount, PadLoadModel, PadTare, Truth, World
@@ -31,6 +32,7 @@ from sim.world import InclinometerMount, PadLoadModel, PadTare, Truth, World
 logger = logging.getLogger(__name__)
 
 PAD_ORDER = ("high_front", "high_rear", "low_front", "low_rear")
+VIRTUAL_QUANTUM_S = 0.002  # data time stepped between two looks at the virtual clock's gate
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,7 @@ class SimDeckConfig:
     serial_port: int = 0  # TCP port for serial = "tcp" (0 = any free port)
     faults: tuple[Fault, ...] = ()
     seed: int = 0
+    virtual_time: bool = False  # True: no wall-clock pacing, as fast as the station keeps up (sim/clock.py)
 
     def __post_init__(self) -> None:
         if not self.time_scale > 0:
@@ -66,22 +69,6 @@ class SimDeckConfig:
             raise ValueError(f"sim step_s must be in (0, 0.01] s, got {self.step_s}")
         if self.serial not in ("pty", "tcp", "none"):
             raise ValueError(f"sim serial must be 'pty', 'tcp' or 'none', got {self.serial!r}")
-
-
-class SimClock:
-    """The deck's data time: ``now_s`` is the world's time, ``sleep_s`` waits that much data time."""
-
-    def __init__(self, deck: SimDeck) -> None:
-        self._deck = deck
-
-    def now_s(self) -> float:
-        died = self._deck.died_wall_s
-        if died is not None:  # a dead physics thread freezes data time: let it run on so every watchdog fires
-            return self._deck.world.t_s + (time.monotonic() - died) * self._deck.config.time_scale
-        return self._deck.world.t_s
-
-    def sleep_s(self, dt_s: float) -> None:
-        time.sleep(max(0.0002, dt_s / self._deck.config.time_scale))
 
 
 class SimDeck:
@@ -121,7 +108,7 @@ class SimDeck:
             vehicle=vehicle,
             pad_load_model=pad_load_model,
         )
-        self.clock = SimClock(self)
+        self.clock = SimClock(lambda: self.world.t_s, cfg.time_scale, virtual=cfg.virtual_time)
         self.can_channel = f"simdeck-{uuid.uuid4().hex[:10]}"
         self.serial_url: str | None = None
         self._bus: can.BusABC | None = None
@@ -138,15 +125,15 @@ class SimDeck:
         self._loadcell_faults: frozenset[tuple[str, str]] = frozenset()
         self.steps = 0
         self.physics_error: BaseException | None = None
-        self.died_wall_s: float | None = None  # host monotonic time the physics thread died
 
     # ---- life cycle -----------------------------------------------------------------------------------------
     def start(self, run: bool = True) -> SimDeck:
         """Build the bus, the devices and the indicator; boot the devices; start the physics thread (if run)."""
         cfg = self.config
-        self._bus = can.Bus(interface="virtual", channel=self.can_channel, receive_own_messages=False)
+        self._bus = GatedVirtualBus(channel=self.can_channel, receive_own_messages=False)
         self.network = canopen.Network(self._bus)
         self.network.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
+        self._count_handled(self.network, self._bus, "the simulated devices' CAN receive")
         self.network.connect()
         self.drive = SimJackDrive(self.network, cfg.drive_node_id, self.jack, self.faults)
         self.inclinometer = SimInclinometer(
@@ -159,9 +146,49 @@ class SimDeck:
             dev.boot(self.world.t_s)
         if run:
             self._stop.clear()
+            self.clock.running = True
             self._thread = threading.Thread(target=self._run, name="simdeck-physics", daemon=True)
             self._thread.start()
         return self
+
+    @property
+    def died_wall_s(self) -> float | None:
+        """Host monotonic time the physics thread died (None while it lives)."""
+        return self.clock.died_wall_s
+
+    def _count_handled(self, network: canopen.Network, bus: GatedVirtualBus, name: str) -> None:
+        if getattr(network, "notifier", None) is not None:
+            raise RuntimeError("count a network's frames before it is connected (every frame it takes must count)")
+        network.listeners.append(HandledCounter(bus, self.clock.poke))  # type: ignore[arg-type]  # notifier gets these
+        self.clock.watch(name, bus.pending)
+
+    def attach_station_network(self, network: canopen.Network) -> None:
+        """The station's CANopen network on ``open_can_bus()``, before its ``connect()``: data time waits until
+        it has handled every frame."""
+        bus = network.bus
+        if isinstance(bus, GatedVirtualBus):
+            self._count_handled(network, bus, "the station's CAN receive")
+
+    def attach_serial_reader(self, consumed_bytes: Callable[[], int]) -> None:
+        """The station's load-cell reader, on a port it has just opened: virtual time waits until it consumed
+        every byte the indicator writes from now on (``consumed_bytes()``: bytes read and decoded so far)."""
+        ind = self.indicator
+        if ind is None:
+            return
+        transport = ind.transport
+        with ind._lock:  # no frame half written across the baseline
+            if isinstance(transport, _SilentUntilAttached):
+                transport.attached = True
+            sent0, used0 = int(transport.sent_bytes), consumed_bytes()
+        self.clock.watch(
+            "the station's load-cell reader",
+            lambda: int(transport.sent_bytes) - sent0 - (consumed_bytes() - used0),
+        )
+
+    def detach_station(self) -> None:
+        """The station closed its side: stop waiting for it."""
+        self.clock.unwatch("the station's CAN receive")
+        self.clock.unwatch("the station's load-cell reader")
 
     def _make_strip(self) -> Any:
         try:
@@ -194,6 +221,8 @@ class SimDeck:
         else:
             transport = ind.TcpServerTransport("127.0.0.1", cfg.serial_port)
             self.serial_url = transport.url
+        if cfg.serial == "pty":  # in process: the station's hardware factory attaches its reader
+            transport = _SilentUntilAttached(transport)
         return ind.SimIndicator(
             self._channel_loads,
             transport,
@@ -213,6 +242,7 @@ class SimDeck:
     def stop(self) -> None:
         """Stop the physics thread, close the devices, the indicator and the bus."""
         self._stop.set()
+        self.clock.stopped()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
@@ -239,8 +269,9 @@ class SimDeck:
         self.stop()
 
     def open_can_bus(self) -> can.BusABC:
-        """A new bus on the deck's virtual channel, for the station side (the caller shuts it down)."""
-        return can.Bus(interface="virtual", channel=self.can_channel, receive_own_messages=False)
+        """A new bus on the deck's virtual channel, for the station side (the caller shuts it down; a CANopen
+        network on it should be passed to ``attach_station_network`` for virtual time)."""
+        return GatedVirtualBus(channel=self.can_channel, receive_own_messages=False)
 
     # ---- stepping -------------------------------------------------------------------------------------------
     def advance(self, dt_s: float) -> None:
@@ -317,31 +348,45 @@ class SimDeck:
         return int(target)  # sim.faults.Fault only lets "0".."3" through
 
     def _run(self) -> None:
+        """Step in data time. Wall-paced: no faster than ``time_scale`` x the wall clock; virtual: as fast as the
+        host allows. Either way the clock's gate holds each quantum until the station has caught up
+        (sim/clock.py), so a slow host makes data time fall behind the wall clock instead of starving the
+        station."""
         cfg = self.config
+        clock = self.clock
+        paced = not cfg.virtual_time
         wall0 = time.monotonic()
         t0 = self.world.t_s
-        # at most 10 ms of data time per pass, then yield: the station's receive threads must keep up, or frames
-        # queued on the bus would look late in data time (false heartbeat losses at high time scales)
-        max_steps = max(1, round(0.01 / cfg.step_s))
+        # paced: at most 10 ms of data time per pass, then yield; virtual: one quantum between looks at the gate
+        max_steps = max(1, round((0.01 if paced else VIRTUAL_QUANTUM_S) / cfg.step_s))
         try:
             while not self._stop.is_set():
                 pass_start = time.monotonic()
-                target = t0 + (pass_start - wall0) * cfg.time_scale
+                target = t0 + (pass_start - wall0) * cfg.time_scale if paced else math.inf
+                limit = clock.horizon_s(self.world.t_s)
                 n = 0
-                while self.world.t_s + cfg.step_s / 2 <= target and n < max_steps:
+                while (
+                    n < max_steps
+                    and self.world.t_s + cfg.step_s / 2 <= target
+                    and self.world.t_s < limit - DUE_EPS_S
+                ):
                     self._step()
                     n += 1
+                gated = self.world.t_s >= limit - DUE_EPS_S and self.world.t_s + cfg.step_s / 2 <= target
                 if n:
                     self._apply_loadcell_faults()
                     if self.indicator is not None:
                         self.indicator.emit(self.world.t_s)
+                    clock.advanced()
                 elif self.indicator is not None:
                     self.indicator.service()
-                if n >= max_steps:  # behind: let data time fall behind the wall clock rather than burst
+                if paced and (n >= max_steps or gated):  # behind: data time falls behind the wall, no burst
                     wall0 = time.monotonic()
                     t0 = self.world.t_s
-                # leave the station's threads at least ~25 % of the time, even when the physics cannot keep up
-                time.sleep(max(0.0005, 0.3 * (time.monotonic() - pass_start)))
+                if gated:
+                    clock.wait_for_station()
+                elif paced:  # leave the station's threads at least ~25 % of the time
+                    time.sleep(max(0.0005, 0.3 * (time.monotonic() - pass_start)))
         except BaseException as exc:  # noqa: BLE001 - recorded for the owner: a dead physics thread must be seen
             logger.exception("simulated deck physics thread died")
             self.physics_error = exc
@@ -349,7 +394,8 @@ class SimDeck:
 
     def _die(self) -> None:
         """The physics is gone: every device falls silent (the station sees lost devices, never frozen ones)."""
-        self.died_wall_s = time.monotonic()
+        self.clock.died_wall_s = time.monotonic()
+        self.clock.stopped()
         for dev in self._devices:
             try:
                 with dev.lock:
@@ -388,3 +434,30 @@ class SimDeck:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"data time did not advance by {dt_s} s within {timeout_wall_s} s of wall time")
             time.sleep(0.001)
+
+
+class _SilentUntilAttached:
+    """The indicator's line in virtual time: frames written before the station's reader is attached are lost,
+    as on a line nobody listens to (the port's open flushes them anyway), so bytes sent and bytes consumed
+    count from the same moment. Commands from the station pass at any time."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.attached = False
+        self.sent_bytes = 0
+
+    def send(self, data: bytes) -> None:
+        if not self.attached:
+            return
+        before = int(self.inner.sent_bytes)
+        self.inner.send(data)
+        self.sent_bytes += int(self.inner.sent_bytes) - before
+
+    def receive(self) -> bytes:
+        return bytes(self.inner.receive())
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)

@@ -159,6 +159,8 @@ class FaultState:
 
     def active(self, kind: FaultKind, target: str | None = None) -> Fault | None:
         """The first active fault of a kind (and target), or None."""
+        if not self._faults:  # asked ~6 times a physics step: no lock while nothing was ever registered or all cleared
+            return None
         t = self.t_s
         with self._lock:
             for f in self._faults:

@@ -91,6 +91,7 @@ class FdTransport:
         self.fd = fd
         self.close_fd = close_fd
         self.dropped_bytes = 0
+        self.sent_bytes = 0  # bytes the kernel took (the station's reader will see them)
         os.set_blocking(fd, False)
 
     def send(self, data: bytes) -> None:
@@ -102,6 +103,7 @@ class FdTransport:
             if exc.errno != errno.EIO:  # EIO: nobody has the slave open
                 raise
             n = 0
+        self.sent_bytes += n
         self.dropped_bytes += len(data) - n
 
     def receive(self) -> bytes:
@@ -136,6 +138,7 @@ class TcpServerTransport:
         self._server.setblocking(False)
         self._client: socket.socket | None = None
         self.dropped_bytes = 0
+        self.sent_bytes = 0
 
     @property
     def port(self) -> int:
@@ -173,6 +176,7 @@ class TcpServerTransport:
         except OSError:
             self._drop_client()
             n = 0
+        self.sent_bytes += n
         self.dropped_bytes += len(data) - n
 
     def receive(self) -> bytes:
@@ -312,10 +316,15 @@ class SimIndicator:
         with self._lock:
             self.service()
             n = 0
+            wires: list[bytes] = []
             while self._next_t <= t_s + 1e-9:
-                self._frame(self._next_t)
+                wire = self._frame(self._next_t)
+                if wire is not None:
+                    wires.append(wire)
                 self._next_t += 1.0 / self.rate_hz
                 n += 1
+            if wires:  # one write for the call's frames: the same bytes, in order
+                self.transport.send(wires[0] if len(wires) == 1 else b"".join(wires))
             self._t_s = max(self._t_s, t_s)
             return n
 
@@ -342,7 +351,8 @@ class SimIndicator:
             out.append(float(loads[i]) + noise[i] * math.hypot(self.adc_noise_n, ch.noise_n))
         return out
 
-    def _frame(self, t_s: float) -> None:
+    def _frame(self, t_s: float) -> bytes | None:
+        """Produce the frame due at data time t_s: its bytes for the wire, or None when it is lost."""
         gross = self._gross_n(t_s)
         self._last_gross = gross
         limit_counts = SATURATION_FRACTION * self.full_scale_n * COUNTS_PER_N
@@ -374,12 +384,12 @@ class SimIndicator:
         self._seq = (self._seq + 1) % SEQ_MODULO
         self.frames_emitted += 1
         if self._silent or t_s < self._dropout_until_s:
-            return
+            return None
         wire = encode_data(frame)
         if self._crc_error_rate > 0 and self._rng.random() < self._crc_error_rate:
             wire = wire[:-1] + bytes((wire[-1] ^ 0xFF,))
-        self.transport.send(wire)
         self.frames_sent += 1
+        return wire
 
     @property
     def motion(self) -> bool:

@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import importlib
 import math
+import threading
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from model import rollmodel as rm
 from model.units import DEG, G0
 from model.vehicle import Vehicle
 
@@ -58,14 +60,51 @@ class PadLoadError(ValueError):
         self.user_message = message
 
 
-def _default_tilt() -> tuple[TiltFn, TiltManyFn | None]:
+def _default_tilt() -> tuple[TiltFn, TiltManyFn | None, Any]:
     try:
         tilt = importlib.import_module("model.tilt")  # the roll model's tilt mode
     except ModuleNotFoundError as exc:
         raise PadLoadError(
             "model.tilt (the roll model's tilt mode) is not available; pass tilt_fn= to PadLoadModel"
         ) from exc
-    return tilt.tilt_loads, getattr(tilt, "tilt_loads_many", None)
+    return tilt.tilt_loads, getattr(tilt, "tilt_loads_many", None), getattr(tilt, "TiltPath", None)
+
+
+class TiltSolver:
+    """``model.tilt.tilt_loads`` for one vehicle, cheaply: the vehicle's tilting path (``model.tilt.TiltPath``) is
+    followed once from level and kept (extended when the deck goes higher); at each angle the last answer within the
+    same rising step of the path starts the Newton (``warm``), checked to lie on that step, else the path's chord
+    across the angle does, as a fresh follow from level gives it. The answer is the branch a deck tilting up from
+    level reaches, whatever the order of the angles (no cold start that could land on another branch).
+
+    One path per vehicle, kept for the whole run: no fault changes the vehicle the roll model sees (a cargo shift is
+    added to the loads by PadLoadModel). ``usable``: the path's fast scaled system equals the model's own (checked
+    at construction)."""
+
+    def __init__(self, vehicle: Vehicle, path_cls: Any):
+        self.vehicle = vehicle
+        self._P = rm.model_arrays([vehicle])
+        self.path = path_cls(self._P, warm=True, title=vehicle.title)
+        self._lock = threading.Lock()  # the physics thread and a reader of the deck's truth may both ask
+        self.solves = 0
+        self.usable = self._check()
+
+    def _check(self) -> bool:
+        try:
+            c = np.cos(np.array([3.0 * DEG]))
+            ref = rm.ScalarSystem(self._P.scaled_loads(c))
+            mine = self.path.scaled_system(float(c[0]))
+            return bool(mine.C == ref.C and mine.scale == ref.scale)
+        except (AttributeError, TypeError, ValueError):
+            return False
+
+    def axle_loads(self, theta_rad: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(high, low) deck-normal loads per axle group (N) at deck angle theta_rad, on the vehicle's tilting path.
+        Raises model.tilt.TiltError beyond the path's highest angle (the vehicle tips)."""
+        with self._lock:
+            r = self.path.loads(theta_rad)
+            self.solves += 1
+        return tuple(r.high_n), tuple(r.low_n)
 
 
 def smooth_direction(u: float | Array) -> Any:
@@ -115,9 +154,16 @@ class PadLoadModel:
         ):
             if not (math.isfinite(val) and val > 0):
                 raise PadLoadError(f"{name} = {val!r} must be a positive number")
+        solver: TiltSolver | None = None
         if tilt_fn is None:
-            tilt_fn, default_many = _default_tilt()
+            tilt_fn, default_many, path_cls = _default_tilt()
             tilt_many_fn = tilt_many_fn or default_many
+            try:
+                solver = TiltSolver(vehicle, path_cls) if path_cls is not None else None
+            except Exception:  # noqa: BLE001 - the plain tilt mode then runs, and says what is wrong at its first angle
+                solver = None
+        self.solver = solver if solver is not None and solver.usable else None
+        self._memo: tuple[float, tuple[tuple[float, ...], tuple[float, ...]]] | None = None
         self.vehicle = vehicle
         self.tilt_fn = tilt_fn
         self.tilt_many_fn = tilt_many_fn
@@ -167,10 +213,20 @@ class PadLoadModel:
 
     # --- tilt mode ------------------------------------------------------------------------
     def _axle_loads(self, theta_rad: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Per axle group, (high, low) loads (N) at deck angle theta_rad; the last angle's answer is kept (a deck
+        at rest, or a vehicle driving on a level deck, asks for the same angle at every emission)."""
         if not math.isfinite(theta_rad):
             raise PadLoadError(f"deck angle {theta_rad!r} rad is not a number")
-        r = self.tilt_fn(self.vehicle, theta_rad)
-        return tuple(r.high_n), tuple(r.low_n)
+        memo = self._memo
+        if memo is not None and memo[0] == theta_rad:
+            return memo[1]
+        if self.solver is not None:
+            out = self.solver.axle_loads(theta_rad)
+        else:
+            r = self.tilt_fn(self.vehicle, theta_rad)
+            out = tuple(r.high_n), tuple(r.low_n)
+        self._memo = (theta_rad, out)
+        return out
 
     def transfer_rate_n_per_deg(self) -> tuple[float, float, float]:
         """Per axle, the high-side load lost per degree of tilt near level (N/deg), measured once."""

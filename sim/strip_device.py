@@ -14,6 +14,7 @@ Fault hooks: ``go_silent()`` (no heartbeat, no PDO, no SDO answers) and ``recove
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -110,6 +111,13 @@ class StripDevice:
         self._image = bytearray(self._n_bytes)
         self._cache: dict[tuple[int, int], int] = {}
         self._scanned: set[int] | None = None  # the closed switches of the last full scan
+        self._raw: object = None  # what closed_switches() returned at the last full scan (a cached object repeats)
+        # change of state is looked for only after the inputs or the configuration changed: _gen counts those
+        # changes, _quiet[pdo] is the _gen at which that TPDO's inputs were last found equal to what it sent
+        self._gen = 0
+        self._quiet: dict[int, int] = {}
+        self._idle: tuple[int, float] = (-1, 0.0)  # (_gen, data time): _transmit has nothing to do before then
+        self._tx: tuple[bool, list[tuple[Any, int, float, tuple[tuple[int, int, int], ...]]]] | None = None
         self.node.add_write_callback(self._on_write)
 
     # ---- fault hooks ---------------------------------------------------------------------------------------
@@ -128,6 +136,8 @@ class StripDevice:
             self._booted = False
             self._sent.clear()
             self._last_tx_s.clear()
+            self._quiet.clear()
+            self._idle = (-1, 0.0)
             logger.info("sim strip: back")
 
     def stick_switch(self, k: int, closed: bool = True) -> None:
@@ -135,12 +145,15 @@ class StripDevice:
         if not 0 <= k < self.n_switches:
             raise ValueError(f"switch {k} is outside 0..{self.n_switches - 1}")
         self._forced[k] = closed
+        self._scanned = None
 
     def release_switch(self, k: int) -> None:
         self._forced.pop(k, None)
+        self._scanned = None
 
     def release_all(self) -> None:
         self._forced.clear()
+        self._scanned = None
 
     # ---- object dictionary access --------------------------------------------------------------------------
     def _u(self, index: int, sub: int = 0) -> int:
@@ -154,6 +167,9 @@ class StripDevice:
     def _on_write(self, **kwargs: Any) -> None:
         self._cache.clear()
         self._scanned = None
+        self._tx = None
+        self._gen += 1
+        self._idle = (-1, 0.0)
 
     @property
     def nmt_state(self) -> int:
@@ -179,7 +195,13 @@ class StripDevice:
         self._heartbeat(t_s)
 
     def _scan(self, t_s: float) -> None:
-        closed = {k for k in self.closed_switches() if 0 <= k < self.n_switches}
+        raw = self.closed_switches()
+        if raw is self._raw and self._scanned is not None and isinstance(raw, (frozenset, tuple)):
+            # the same immutable object again (sim.vehicle_motion caches it while the vehicle stands): no change
+            self.scans += 1
+            return
+        self._raw = raw
+        closed = {k for k in raw if 0 <= k < self.n_switches}
         for k, state in self._forced.items():
             if state:
                 closed.add(k)
@@ -189,6 +211,7 @@ class StripDevice:
             self.scans += 1
             return
         self._scanned = closed
+        self._gen += 1
         image = closed_to_image(closed, self._n_bytes)
         for b in range(self._n_bytes):
             image[b] ^= self._u(0x6002, b + 1)  # polarity
@@ -213,36 +236,58 @@ class StripDevice:
             out[f.offset : f.offset + f.size] = (v % (1 << (8 * f.size))).to_bytes(f.size, "little")
         return bytes(out)
 
-    def _transmit(self, t_s: float) -> None:
-        cos_enabled = bool(self._u(0x6005))
-        sent_any = False
-        for p in self._input_pdos:
-            comm = 0x1800 + p.number - 1
-            data = self._frame(p, t_s)
-            last = self._sent.get(p.number)
-            last_t = self._last_tx_s.get(p.number)
-            timer_ms = self._u(comm, 5)
-            inhibit_s = self._u(comm, 3) * 1e-4
-            changed = last is None
-            if last is not None and cos_enabled:
-                changed = any(
-                    (data[f.offset] ^ last[f.offset]) & self._u(0x6006, f.byte_index + 1)
-                    for f in p.fields
-                    if f.kind == "input"
+    def _tx_config(self) -> tuple[bool, list[tuple[Any, int, float, tuple[tuple[int, int, int], ...]]]]:
+        """(change of state enabled, per input TPDO: layout, event timer ms, inhibit time s, and its inputs as
+        (frame offset, input byte, change mask)); rebuilt after an SDO write."""
+        if self._tx is None:
+            pdos = []
+            for p in self._input_pdos:
+                comm = 0x1800 + p.number - 1
+                inputs = tuple(
+                    (f.offset, f.byte_index, self._u(0x6006, f.byte_index + 1)) for f in p.fields if f.kind == "input"
                 )
+                pdos.append((p, self._u(comm, 5), self._u(comm, 3) * 1e-4, inputs))
+            self._tx = (bool(self._u(0x6005)), pdos)
+        return self._tx
+
+    def _transmit(self, t_s: float) -> None:
+        gen = self._gen
+        if gen == self._idle[0] and t_s < self._idle[1]:
+            return  # no input changed since every TPDO was found quiet, and no event timer is near: nothing due
+        cos_enabled, pdos = self._tx_config()
+        image = self._image
+        sent_any = False
+        for p, timer_ms, inhibit_s, inputs in pdos:
+            num = p.number
+            last = self._sent.get(num)
+            last_t = self._last_tx_s.get(num)
+            changed = last is None
+            if last is not None and cos_enabled and self._quiet.get(num) != gen:
+                # the frame's input bytes are the image's: compare those with what was sent, under the mask
+                changed = any((image[b] ^ last[off]) & mask for off, b, mask in inputs)
+                if not changed:
+                    self._quiet[num] = gen
             if changed and last_t is not None and t_s - last_t < inhibit_s:
                 changed = False  # sent again by a later scan once the inhibit time is over
             timer_due = timer_ms > 0 and last_t is not None and t_s - last_t >= timer_ms / 1000 - 1e-9
             if changed or timer_due:
+                data = self._frame(p, t_s)
                 self.network.send_message(p.cob_id, data)
                 self.frames_sent += 1
-                self._sent[p.number] = data
-                self._last_tx_s[p.number] = t_s
+                self._sent[num] = data
+                self._last_tx_s[num] = t_s
+                self._quiet[num] = gen
                 sent_any = True
         if sent_any:
             self.network.send_message(self._header.cob_id, self._frame(self._header, t_s))
             self.frames_sent += 1
             self.headers_sent += 1
+        self._idle = (-1, 0.0)
+        if all(self._quiet.get(p.number) == gen for p, _, _, _ in pdos):
+            # quiet until an input changes or the first event timer is within 1 us of running out (the exact
+            # test above then decides; 1 us is far above the rounding of t_s - last_t)
+            timers = [self._last_tx_s[p.number] + ms / 1000 for p, ms, _, _ in pdos if ms > 0]
+            self._idle = (gen, (min(timers) if timers else math.inf) - 1e-6)
 
     def _heartbeat(self, t_s: float) -> None:
         period_s = self.node.nmt.heartbeat_ms / 1000

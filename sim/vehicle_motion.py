@@ -153,6 +153,8 @@ class VehicleMotion:
         self.commanded_mps = 0.0
         self.creep_mps = 0.0
         self._target_x_m: float | None = None
+        # closed_switches' last answer: (x_front_m, lateral_offset_m, strip, switches)
+        self._closed: tuple[float, float, StripPlacement | None, frozenset[int]] = (math.nan, 0.0, None, frozenset())
 
     # --- commands -----------------------------------------------------------------------
     def drive(self, speed_mps: float) -> None:
@@ -249,7 +251,11 @@ class VehicleMotion:
         return self.x_front_m - self.layout.axles[k].behind_front_m
 
     def closed_switches(self, strip: StripPlacement) -> frozenset[int]:
-        """The switches closed now by tyres whose contact patch overlaps the strip."""
+        """The switches closed now by tyres whose contact patch overlaps the strip (the same object while the
+        vehicle has not moved: the strip is scanned at 1 kHz)."""
+        x, y0, s0, cached = self._closed
+        if x == self.x_front_m and y0 == self.lateral_offset_m and s0 is strip:
+            return cached
         half = (self.layout.contact_patch_length_m + strip.width_m) / 2
         closed: set[int] = set()
         for k, axle in enumerate(self.layout.axles):
@@ -258,7 +264,9 @@ class VehicleMotion:
             for t in axle.tyres:
                 y = self.lateral_offset_m + t.centre_m
                 closed.update(strip.geometry.covered(y - t.width_m / 2, y + t.width_m / 2))
-        return frozenset(closed)
+        out = frozenset(closed)
+        self._closed = (self.x_front_m, self.lateral_offset_m, strip, out)
+        return out
 
     def axles_on_scale(self, scale: ScaleSection) -> tuple[int, ...]:
         """Axles whose whole contact patch is on the pads."""

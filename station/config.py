@@ -6,6 +6,7 @@ a ``StationConfigError`` naming the key ("[drive] node_id: ...") and saying what
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -368,3 +369,21 @@ def load_station_config(path: str | Path | None = None) -> StationConfig:
             raise
         raise StationConfigError(f"{exc.user_message}; pass --config FILE") from None
     return station_config_from_mapping(data, str(p))
+
+
+def config_hash(config: StationConfig) -> str:
+    """sha256 (hex) of what decides a verdict besides the measurements: the station config file, the tyre and
+    suspension catalogues and the precision table the analysis reads. Sealed with every result."""
+    from model.precision import PRECISION_PATH
+    from model.suspensions import CATALOG_DIR
+
+    files = [Path(config.source), *sorted(CATALOG_DIR.glob("*.toml")), PRECISION_PATH]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode() + b"\0")
+        try:
+            h.update(f.read_bytes())
+        except OSError:
+            h.update(b"<missing>")  # defaults, or a file gone: the hash says so rather than failing the seal
+        h.update(b"\0")
+    return h.hexdigest()

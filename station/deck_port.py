@@ -55,6 +55,10 @@ def drive_state(name: str) -> DriveState:
     return _STATES.get(name, DriveState.UNKNOWN)
 
 
+def _no_hold() -> None:
+    """The release of a hold on a clock that has none."""
+
+
 class HardwareDeckPort:
     """DeckPort over a DeckHardware. ``clock``: host seconds (monotonic) for the receive stamps."""
 
@@ -81,7 +85,7 @@ class HardwareDeckPort:
         self._direction = 0  # +1 raising, -1 lowering, 0 still: for the limit-switch stops
         self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
         self._axles_from = -1
-        self._pending: queue.SimpleQueue[tuple[int, str, float] | None] = queue.SimpleQueue()
+        self._pending: queue.SimpleQueue[tuple[int, str, float, Callable[[], None]] | None] = queue.SimpleQueue()
         self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()  # "call" commands, in order
         self._gen = 0  # bumped by stop_now: queued commands of an older generation are dropped
         self._lock = threading.Lock()
@@ -93,6 +97,11 @@ class HardwareDeckPort:
         hw.inclinometer.add_listener(self._on_angle)
         hw.strip.add_event_listener(self._on_strip)
         hw.loadcells.add_listener(self._on_loads)
+
+    @property
+    def timebase(self) -> Any:
+        """The clock every stamp uses (drivers.canopen_common.Clock; a simulated deck's may be virtual)."""
+        return self.hw.clock
 
     # --- samples --------------------------------------------------------------------------
     def subscribe(self, callback: SampleCallback) -> None:
@@ -194,15 +203,18 @@ class HardwareDeckPort:
         self._enqueue("lower", abs(rate_rad_s))
 
     def _enqueue(self, name: str, value: float = 0.0) -> None:
+        hold = getattr(self.hw.clock, "hold", None)  # a virtual clock waits until the worker has the command
+        release = hold() if callable(hold) else _no_hold
         with self._lock:
-            self._pending.put((self._gen, name, value))
+            self._pending.put((self._gen, name, value, release))
 
     def _run(self) -> None:
         while True:
             item = self._pending.get()
             if item is None:
                 return
-            gen, name, value = item
+            gen, name, value, release = item
+            release()
             with self._lock:
                 stale = gen != self._gen and name in ("rate", "enable")
             if stale:

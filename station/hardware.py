@@ -7,7 +7,6 @@ port. This is the only module outside sim/ and tests that imports sim.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import time
 from dataclasses import dataclass, field
@@ -139,6 +138,8 @@ class DeckHardware:
         if self._closed:
             return
         self._closed = True
+        if self.sim is not None:
+            self.sim.detach_station()  # virtual time no longer waits for a station that is closing
         try:
             if self.drive.state not in ("UNKNOWN", "SWITCH ON DISABLED"):
                 self.drive.disable()
@@ -161,9 +162,15 @@ class DeckHardware:
 
 
 def sim_deck_config(
-    config: StationConfig, time_scale: float | None = None, serial_mode: str = "pty", serial_port: int = 0
+    config: StationConfig,
+    time_scale: float | None = None,
+    serial_mode: str = "pty",
+    serial_port: int = 0,
+    virtual_time: bool = False,
 ) -> Any:
-    """The SimDeckConfig (sim.deck) that matches a station config."""
+    """The SimDeckConfig (sim.deck) that matches a station config. ``virtual_time``: the deck's data time
+    advances only as fast as the station keeps up (tests, headless runs; docs/hardware.md), else it is paced
+    by the wall clock at ``time_scale``."""
     from sim.deck import SimDeckConfig
 
     return SimDeckConfig(
@@ -180,6 +187,7 @@ def sim_deck_config(
         channel_map=config.loadcells.channel_map,
         serial=serial_mode,
         serial_port=serial_port,
+        virtual_time=virtual_time,
     )
 
 
@@ -190,23 +198,15 @@ def build_sim_deck(
     serial_mode: str = "pty",
     serial_port: int = 0,
     scenario: str | None = None,
+    virtual_time: bool = False,
 ) -> Any:
-    """A SimDeck (not started) for a station config, optionally with a training scenario from config/scenarios.
-
-    A scenario needs ``sim.scenarios.build_sim_deck(name, sim_config) -> SimDeck``.
-    """
+    """A SimDeck (not started) for a station config, optionally with a training scenario from config/scenarios."""
     from sim.deck import SimDeck
+    from sim.scenarios import build_sim_deck as builder
 
-    cfg = sim_deck_config(config, time_scale, serial_mode, serial_port)
+    cfg = sim_deck_config(config, time_scale, serial_mode, serial_port, virtual_time)
     if scenario is None:
         return SimDeck(cfg)
-    try:
-        scenarios = importlib.import_module("sim.scenarios")
-    except ImportError:
-        raise HardwareError("scenarios are not available in this build (sim/scenarios.py is missing)") from None
-    builder = getattr(scenarios, "build_sim_deck", None)
-    if builder is None:
-        raise HardwareError("sim/scenarios.py has no build_sim_deck(name, config): cannot load a scenario")
     d = config.deck
     return builder(scenario, cfg, strip_x_m=d.strip_x_m, scale_start_m=d.scale_start_x_m, scale_end_m=d.scale_end_x_m)
 
@@ -251,6 +251,8 @@ def build_hardware(
         port_url = h.serial_port
     network = canopen.Network(bus)
     network.NOTIFIER_CYCLE = 0.1  # s: a quick shutdown of the receive thread
+    if deck is not None:
+        deck.attach_station_network(network)  # before connect(): every frame it takes is counted
     network.connect()
     hb_timeout_s = config.safety.heartbeat_timeout_ms / 1000.0
     drivers: list[Any] = []
@@ -264,7 +266,7 @@ def build_hardware(
             heartbeat_timeout_s=hb_timeout_s,
             max_velocity_m_s=config.drive.max_velocity_m_s,
             # the CiA 402 steps wait for the statusword in data time: give a fast simulation host time for it
-            state_timeout_s=max(0.5, 2 * SIM_HOST_FLOOR_S * scale) if deck is not None else 0.5,
+            state_timeout_s=0.5,
             master_node_id=config.drive.master_node_id or None,
             master_heartbeat_ms=config.drive.heartbeat_ms,
             consumer_timeout_ms=config.drive.consumer_timeout_ms,
@@ -295,13 +297,23 @@ def build_hardware(
                 f"cannot open the load-cell serial port {port_url!r}: {exc}; check [hardware] serial_port"
             ) from None
         lc = config.loadcells
-        loadcells = LoadCells(
-            port,
-            ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
-            full_scale_n=lc.full_scale_n,
-            time_scale=scale,
-            min_host_timeout_s=SIM_HOST_FLOOR_S if deck is not None else 0.0,
-        )
+        if deck is not None:  # the reader stamps and watches in the deck's data time, like the CAN drivers
+            loadcells = LoadCells(
+                port,
+                ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
+                full_scale_n=lc.full_scale_n,
+                clock=clock.now_s,
+            )
+            deck.attach_serial_reader(lambda: loadcells.bytes_consumed)
+            loadcells.on_consumed = deck.clock.poke
+        else:
+            loadcells = LoadCells(
+                port,
+                ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
+                full_scale_n=lc.full_scale_n,
+                time_scale=scale,
+                min_host_timeout_s=SIM_HOST_FLOOR_S if deck is not None else 0.0,
+            )
         safe_stop: SafeStopOutput = SimSafeStopOutput(deck) if deck is not None else NoSafeStopOutput()
         hw = DeckHardware(
             drive, incl, strip, loadcells, DeckKinematics(deck_geometry(config)), clock, network, deck, safe_stop
@@ -346,3 +358,17 @@ def scenario_titles() -> list[tuple[str, str]]:
             title = f"(cannot load: {getattr(exc, 'user_message', exc)})"
         out.append((name, title))
     return out
+
+
+def load_scenario(name: str) -> Any:
+    """The training scenario ``name`` (config/scenarios/NAME.toml): its vehicle, entries and truth."""
+    from sim.scenarios import load_scenario as load
+
+    return load(name)
+
+
+def sim_fault(kind: str, target: str | None = None, where: str = "fault") -> Any:
+    """A simulated-deck fault (sim.faults.Fault) of ``kind`` on ``target`` (None: the kind's default), active now."""
+    from sim.faults import fault_from_mapping
+
+    return fault_from_mapping({"kind": kind, **({"target": target} if target else {})}, where)

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from drivers.canopen_common import timekeeping
 from model.inputs import control_characters
 from model.recording import GROUP_NAMES, AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
 from model.units import DEG
@@ -30,11 +31,14 @@ from .errors import InputError, SafetyTrip, SequenceError, StationError
 from .ports import DeckPort, DeviceHealth, DriveState, PadLoads
 from .safety import (
     HARD_MAX_ANGLE_RAD,
+    STANDSTILL_DRIFT_FRACTION,
+    MotionDebounce,
     Reaction,
     SafetyConfig,
     SafetyMonitor,
     Trip,
     TripCause,
+    guard_creep,
     is_level,
     is_standstill,
 )
@@ -328,6 +332,8 @@ class Inspection:
         self.daq = Daq(port, sink, time_scale=self.config.time_scale)
         self.monitor = SafetyMonitor(port, self.config.safety, on_trip=self._on_trip, clock=clock)
         self.daq.add_listener(self.monitor.on_sample, first=True)
+        self._motion = MotionDebounce(self.config.safety.standstill_release_s)  # standstill hysteresis
+        self._still_ref: tuple[float, float] | None = None  # window means (N, front share) where it stopped
         self.daq.add_listener(self._on_sample)
         self._lock = threading.RLock()
         self.seq = Sequencer(self, clock=clock, on_transition=self._on_transition)
@@ -377,11 +383,23 @@ class Inspection:
             self._ticker = None
 
     def _tick_loop(self, period_s: float) -> None:
+        timebase = getattr(self.port, "timebase", None)
+        if timebase is not None and getattr(timebase, "gated", False):
+            # a simulated deck's clock: tick every period of data time, and the deck waits for each tick
+            with timekeeping(timebase):
+                while not self._stop_ticker.is_set():
+                    timebase.sleep_s(period_s)
+                    if not self._stop_ticker.is_set():
+                        self._tick_safely()
+            return
         while not self._stop_ticker.wait(period_s):
-            try:
-                self.tick()
-            except Exception:  # noqa: BLE001 - the watchdog must keep running
-                log.exception("watchdog tick failed")
+            self._tick_safely()
+
+    def _tick_safely(self) -> None:
+        try:
+            self.tick()
+        except Exception:  # noqa: BLE001 - the watchdog must keep running
+            log.exception("watchdog tick failed")
 
     def tick(self) -> None:
         """Slow checks that cannot wait for a sample: the data-age watchdogs and the drivers' health (a change of
@@ -605,7 +623,7 @@ class Inspection:
 
     def guard_standstill(self) -> str | None:
         reasons = []
-        if not self._standstill:
+        if not self._standstill or self._motion.pending:
             reasons.append("the vehicle is not at standstill")
         fit = self._fit_reason()
         if fit:
@@ -657,7 +675,7 @@ class Inspection:
         return tilt_interlocks(
             s,
             self.config.safety,
-            standstill=self._standstill,
+            standstill=self._standstill and not self._motion.pending,
             group_on_scale=on_scale,
             health=self.port.health(),
             now_host_s=self.clock(),
@@ -777,7 +795,7 @@ class Inspection:
     def action_finish_tilt(self, cause: str) -> None:
         self.port.hold()
         self.port.disable_drive()
-        self.monitor.disarm_tilt()
+        self.monitor.tilt_done()  # the creep guard watches on until the operator moves on
         g = self.group
         assert g is not None
         self._build_tilt(g, self._latest().t_s)
@@ -859,6 +877,7 @@ class Inspection:
         ).start()
 
     def _advance(self) -> None:
+        self.monitor.disarm_tilt()
         self._gi += 1
         self._standstill = False
         self._need_clear = True
@@ -867,6 +886,7 @@ class Inspection:
         self._advance()
 
     def action_groups_done(self, cause: str) -> None:
+        self.monitor.disarm_tilt()
         self._gi = len(self._groups)
 
     def _skip(self) -> None:
@@ -904,6 +924,23 @@ class Inspection:
                 g.ended_by = self.fault.cause
             else:
                 g.tilt = None  # an interrupted tilt is not analysed (its raw samples stay in the log)
+        elif g is not None and g.tilt is not None and self.seq.state is State.TILTED and self._creep_trip():
+            # the vehicle moved after the tilt, before the operator moved on: the creep may have begun while the
+            # deck was off level (below the guard's threshold by the time it was level)
+            g.tilt = None
+            reason = "the vehicle moved on the scale after it (creep): repeat the tilt with the brakes held"
+            if g.attempts:
+                g.attempts[-1].update(used=False, reason=reason)
+                store = getattr(self.log_store, "tilt_attempts", None)
+                if store is not None and g.log_id is not None:
+                    try:
+                        store(g.log_id, [dict(x) for x in g.attempts])
+                    except StationError as exc:
+                        self._event("info", f"log: {exc.user_message}")
+            self._event("info", f"{GROUP_LABELS[g.name]} tilt not kept: {reason}")
+
+    def _creep_trip(self) -> bool:
+        return self.fault is not None and self.fault.cause is TripCause.CREEP
 
     def action_acknowledged(self, cause: str) -> None:
         self._standstill = False
@@ -1025,7 +1062,8 @@ class Inspection:
             elif g.zero_high_n is None:
                 reasons.append(f"{GROUP_LABELS[g.name]} not weighed")
             elif g.name in TILT_GROUPS and g.tilt is None:
-                reasons.append(f"{GROUP_LABELS[g.name]} not tilted")
+                why = g.attempts[-1].get("reason") if g.attempts else None
+                reasons.append(f"{GROUP_LABELS[g.name]} not tilted" + (f" (its tilt not kept: {why})" if why else ""))
         decoded = self.port.decoded_groups()
         if len(decoded) > len(self._groups):
             reasons.append(
@@ -1124,7 +1162,7 @@ class Inspection:
             elif total >= sc.min_on_scale_n:
                 self.seq.try_fire(Event.ON_SCALE, f"scale load {total / G0_KG:,.0f} kg")
             return
-        if state not in (State.SETTLING, State.READY):
+        if state not in (State.SETTLING, State.READY, State.WEIGHED, State.TILTED):
             return
         if total < sc.min_on_scale_n / 2:
             self._standstill = False
@@ -1138,20 +1176,43 @@ class Inspection:
         k = self.config.motion_std_factor
         # the high-side share too: a load that shifts sideways keeps the total and the front share
         highs = (rows[:, 1] + rows[:, 2]) / np.where(totals > 0, totals, np.nan) if len(rows) else np.zeros(0)
-        if state is State.SETTLING:
-            still = is_standstill(totals, sc.standstill_max_std_n, 20, fronts, sc.standstill_max_share_std)
-            still = still and is_standstill(totals, sc.standstill_max_std_n, 20, highs, sc.standstill_max_share_std)
-            if full and not s.load_motion and still:
-                self._standstill = True
-                std_kg = float(np.std(totals)) / G0_KG
-                self.seq.try_fire(Event.STANDSTILL, f"scale total std {std_kg:.1f} kg over {span:.1f} s")
-        elif (
+        still = is_standstill(totals, sc.standstill_max_std_n, 20, fronts, sc.standstill_max_share_std)
+        still = full and not s.load_motion and still
+        still = still and is_standstill(totals, sc.standstill_max_std_n, 20, highs, sc.standstill_max_share_std)
+        # hysteresis: standstill is taken on the strict test, and lost on the looser one (motion_std_factor) only
+        # once it has failed for standstill_release_s of data time
+        moving = (
             s.load_motion
             or not is_standstill(totals, sc.standstill_max_std_n * k, 20, fronts, sc.standstill_max_share_std * k)
             or not is_standstill(totals, sc.standstill_max_std_n * k, 20, highs, sc.standstill_max_share_std * k)
-        ):
+        )
+        released = self._motion.update(s.t_s, moving)
+        here = (float(np.mean(totals)), float(np.mean(fronts))) if full else None
+        ref = self._still_ref
+        if ref is not None and here is not None and state is not State.SETTLING:
+            # a creep too slow for the window's spread: the window has moved away from where the vehicle stopped
+            drift = guard_creep(ref[0], ref[1], here[0], here[1], 0.0, sc, STANDSTILL_DRIFT_FRACTION)
+            released = released or drift is not None
+        if state is State.SETTLING:
+            if still:
+                self._standstill = True
+                self._still_ref = here
+                self._motion.reset()
+                std_kg = float(np.std(totals)) / G0_KG
+                self.seq.try_fire(Event.STANDSTILL, f"scale total std {std_kg:.1f} kg over {span:.1f} s")
+        elif state is State.READY:
+            if released:
+                self._standstill = False
+                self._still_ref = None
+                self.seq.try_fire(Event.MOTION, "scale load varies: the vehicle moves")
+        elif self._standstill and released:  # weighed or tilted: no step back, but the next tilt needs standstill
             self._standstill = False
-            self.seq.try_fire(Event.MOTION, "scale load varies: the vehicle moves")
+            self._still_ref = None
+            self._event("info", "the vehicle moves on the scale: a tilt waits for standstill")
+        elif not self._standstill and still:
+            self._standstill = True
+            self._still_ref = here
+            self._motion.reset()
 
     def _on_angle(self, state: State, s: DeckState) -> None:
         a = s.angle_rad
@@ -1420,6 +1481,8 @@ class RepositoryLog:
     """InspectionLog over station.log.repository.LogRepository, plus the ticket via station.ticket."""
 
     event_lock_retry_s = 30.0  # host s an event waits for a database another process holds locked
+    printer: Any = None  # the ticket's printer backend ([ticket] backend, station.session); None: files in ticket_dir
+    config_hash = ""  # station.config.config_hash of the config in use (station.session), sealed with each result
 
     def __init__(self, repo: Any, station_id: str, ticket_dir: str | None = None, software_version: str = ""):
         self.repo = repo
@@ -1549,10 +1612,10 @@ class RepositoryLog:
                 iid,
                 plain if isinstance(plain, Mapping) else {"result": plain},
                 software_version=self.software_version,
-                config_hash=str(summary.get("config_hash", "")),
+                config_hash=self.config_hash or str(summary.get("config_hash", "")),
             )
         data = ticket_data(recording, summary, self.ticket_extras() if self.ticket_extras is not None else None)
-        backend = tk.FileBackend(self.ticket_dir) if self.ticket_dir else None
+        backend = self.printer or (tk.FileBackend(self.ticket_dir) if self.ticket_dir else None)
         issued = tk.issue_ticket(self.repo, iid, data, backend)
         if issued.printing is None:
             return None

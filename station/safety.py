@@ -13,6 +13,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -69,6 +70,15 @@ REACTIONS: dict[TripCause, Reaction] = {
 }
 
 SHIFT_LOOKBACK = 5  # load samples (50 ms): the cargo-shift jump check before the share trend is established
+SHIFT_HOLD = 3  # a jump of the share counts when the median of this many samples is off (a single odd frame is not)
+# A drop of the high-side share off its trend, in a vehicle whose trend reaches lift (min_high_share) within the
+# deck's range, or to within twice min_high_share, is the body snapping over towards wheel lift, not a load shift.
+SNAP_LIFT_WITHIN_RAD = HARD_MAX_ANGLE_RAD
+SNAP_LIFT_SHARE_FACTOR = 2.0
+# At rest on a level deck (ready, weighed, tilted) the window means of the scale total and front share are held to
+# where the vehicle stopped within this fraction of the creep thresholds: a creep too slow for the motion tests
+# (the window's spread) ends the standstill all the same, after 40 mm with the default 0.01 front share.
+STANDSTILL_DRIFT_FRACTION = 0.5
 
 # Causes after which the drive cannot be trusted to receive a quick stop: every other channel is used too.
 SAFE_STOP_ON = frozenset({TripCause.HEARTBEAT_DRIVE})
@@ -139,6 +149,10 @@ class SafetyConfig:
     fresh_s: float = 0.1  # angle and jack readings compared only when this close in time
     estop_input: str = "estop"  # name of the digital input wired to the hard e-stop
     lower_rate_rad_s: float = 0.25 * DEG
+    # standstill hysteresis: it is lost only once the motion test (a looser threshold) has failed this long (a
+    # tilt waits at once: the interlock refuses while the motion test fails). Shorter than the standstill window,
+    # so a step of the load (a shift at rest) that fails the test for one window still ends the standstill.
+    standstill_release_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0 < self.max_angle_rad <= HARD_MAX_ANGLE_RAD + 1e-12:
@@ -171,6 +185,31 @@ def is_standstill(
         return True
     f = np.asarray(front_shares, dtype=float)
     return bool(np.all(np.isfinite(f))) and float(np.std(f)) <= max_share_std
+
+
+class MotionDebounce:
+    """Standstill hysteresis in data time: ``update(t_s, moving)`` (s) turns True once the motion test has failed
+    without a break for ``release_s``; one noisy window near the threshold does not end a standstill. ``pending``:
+    the motion test fails now (a tilt must not start on it), though not yet for long enough."""
+
+    def __init__(self, release_s: float) -> None:
+        self.release_s = release_s
+        self._since: float | None = None
+
+    @property
+    def pending(self) -> bool:
+        return self._since is not None
+
+    def reset(self) -> None:
+        self._since = None
+
+    def update(self, t_s: float, moving: bool) -> bool:
+        if not moving:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = t_s
+        return t_s - self._since >= self.release_s
 
 
 def guard_estop(state: DeckState, cfg: SafetyConfig) -> Trip | None:
@@ -291,13 +330,53 @@ def share_trend(angles_rad: np.ndarray, shares: np.ndarray) -> tuple[float, floa
     return float(a), float(b)
 
 
+class RunningLine:
+    """The least-squares line y = a + b x of every point added so far, in O(1) per point (Welford's running means
+    and co-moments): the fit ``share_trend`` (np.polyfit, degree 1) gives, without refitting the whole tilt at
+    every sample."""
+
+    __slots__ = ("n", "mean_x", "mean_y", "cxx", "cxy", "min_x", "max_x")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.mean_x = self.mean_y = self.cxx = self.cxy = 0.0
+        self.min_x, self.max_x = math.inf, -math.inf
+
+    def add(self, x: float, y: float) -> None:
+        self.n += 1
+        dx = x - self.mean_x
+        self.mean_x += dx / self.n
+        self.mean_y += (y - self.mean_y) / self.n
+        self.cxx += dx * (x - self.mean_x)
+        self.cxy += dx * (y - self.mean_y)
+        self.min_x, self.max_x = min(self.min_x, x), max(self.max_x, x)
+
+    @property
+    def span(self) -> float:
+        """max(x) - min(x), 0 when empty."""
+        return self.max_x - self.min_x if self.n else 0.0
+
+    def fit(self) -> tuple[float, float] | None:
+        """(a, b); None when degenerate (fewer than two points, or every x equal)."""
+        if self.n < 2 or self.span <= 0 or not self.cxx > 0:
+            return None
+        b = self.cxy / self.cxx
+        return self.mean_y - b * self.mean_x, b
+
+
 def guard_lift_trend(
     angles_rad: np.ndarray, shares: np.ndarray, current_rad: float, cfg: SafetyConfig, t_s: float = math.nan
 ) -> Trip | None:
     """Trip when the linear trend of H/(H+L) vs angle reaches min_high_share within the margin."""
     if len(angles_rad) < cfg.trend_min_points or float(np.ptp(angles_rad)) < cfg.trend_min_span_rad:
         return None
-    fit = share_trend(angles_rad, shares)
+    return lift_trend_trip(share_trend(angles_rad, shares), current_rad, cfg, t_s)
+
+
+def lift_trend_trip(
+    fit: tuple[float, float] | None, current_rad: float, cfg: SafetyConfig, t_s: float = math.nan
+) -> Trip | None:
+    """``guard_lift_trend`` on a fitted trend (a, b) of share = a + b * angle (the caller checks the points)."""
     if fit is None or fit[1] >= 0:
         return None
     a, b = fit
@@ -313,13 +392,20 @@ def guard_lift_trend(
 
 
 def guard_creep(
-    ref_total_n: float, ref_front_share: float, total_n: float, front_share: float, angle_rad: float, cfg: SafetyConfig
+    ref_total_n: float,
+    ref_front_share: float,
+    total_n: float,
+    front_share: float,
+    angle_rad: float,
+    cfg: SafetyConfig,
+    scale: float = 1.0,
 ) -> Trip | None:
-    """Vehicle creep: the scale total (corrected by cos angle) or the front/rear split moves."""
+    """Vehicle creep: the scale total (corrected by cos angle) or the front/rear split moves (by more than the
+    creep thresholds times ``scale``)."""
     expected = ref_total_n * math.cos(angle_rad) if math.isfinite(angle_rad) else ref_total_n
-    if expected > 0 and abs(total_n - expected) / expected > cfg.creep_total_frac:
+    if expected > 0 and abs(total_n - expected) / expected > cfg.creep_total_frac * scale:
         return Trip(TripCause.CREEP, f"scale total {total_n:.0f} N, expected {expected:.0f} N")
-    if math.isfinite(front_share) and abs(front_share - ref_front_share) > cfg.creep_front_share:
+    if math.isfinite(front_share) and abs(front_share - ref_front_share) > cfg.creep_front_share * scale:
         return Trip(TripCause.CREEP, f"front/rear load split moved from {ref_front_share:.3f} to {front_share:.3f}")
     return None
 
@@ -388,9 +474,40 @@ def tilt_interlocks(
 class _TiltWatch:
     ref_total_n: float
     ref_front_share: float
-    angles: list[float] = field(default_factory=list)
-    shares: list[float] = field(default_factory=list)
+    line: RunningLine = field(default_factory=RunningLine)  # the share trend vs angle (rad) of the tilt so far
+    recent: deque[float] = field(default_factory=lambda: deque(maxlen=SHIFT_LOOKBACK + 2))  # the last shares
+    resid: deque[float] = field(default_factory=lambda: deque(maxlen=SHIFT_HOLD - 1))  # their offsets off the trend
     prev_angle: tuple[int | None, float, float] | None = None  # (counter, station time s, angle rad)
+    after: bool = False  # the tilt is over (deck level again): only the vehicle's standstill is watched
+
+
+def _median(xs: list[float]) -> float:
+    """Median of a few values (np.median costs a hundred times more on three)."""
+    v = sorted(xs)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def shift_or_lift(
+    trip: Trip, predicted: float, share: float, angle_rad: float, fit: tuple[float, float] | None, cfg: SafetyConfig
+) -> Trip:
+    """A jump of the high-side share (``trip``, a cargo shift) is a wheel lift when the share fell (the high side
+    unloading) in a near-lift state: the trend ``fit`` (a, b) before it reached min_high_share within the deck's
+    range (SNAP_LIFT_WITHIN_RAD), or the share fell to within SNAP_LIFT_SHARE_FACTOR x min_high_share. A load
+    that shifts on an ordinary vehicle leaves its lift far beyond the deck's range."""
+    if not share < predicted:
+        return trip
+    lift_rad = (cfg.min_high_share - fit[0]) / fit[1] if fit is not None and fit[1] < 0 else math.inf
+    near = share < SNAP_LIFT_SHARE_FACTOR * cfg.min_high_share or lift_rad <= SNAP_LIFT_WITHIN_RAD
+    if not near:
+        return trip
+    where = f", where its trend reaches lift at {lift_rad / DEG:.2f} deg" if math.isfinite(lift_rad) else ""
+    return Trip(
+        TripCause.HIGH_SIDE_LOAD,
+        f"the high-side share fell to {share:.3f} from {predicted:.3f} at {angle_rad / DEG:.2f} deg{where}: a wheel"
+        " lifting (the body snapping over), not a load shift",
+        trip.t_s,
+    )
 
 
 class SafetyMonitor:
@@ -435,6 +552,14 @@ class SafetyMonitor:
         with self._lock:
             self._tilt = _TiltWatch(ref_total_n, ref_front_share)
 
+    def tilt_done(self) -> None:
+        """The deck is level again after a tilt: from now on only the creep guard runs (against the same
+        references) until ``disarm_tilt`` (the operator moves on), so a creep that began while the deck was off
+        level and was still below the guard at level is caught, and the tilt it spoilt is not kept."""
+        with self._lock:
+            if self._tilt is not None:
+                self._tilt.after = True
+
     def disarm_tilt(self) -> None:
         with self._lock:
             self._tilt = None
@@ -457,7 +582,7 @@ class SafetyMonitor:
         """Watchdogs trip while a tilt is armed, the deck is off level or the drive is enabled; otherwise a silent
         device only blocks the tilt (tilt_interlocks), because nothing moves that it would have to stop."""
         return self._watchdogs and (
-            self._tilt is not None
+            (self._tilt is not None and not self._tilt.after)
             or not is_level(state.angle_rad, self.cfg.level_tol_rad)
             or state.drive_state is DriveState.ENABLED  # an enabled drive can move the deck: it must answer
         )
@@ -538,6 +663,8 @@ class SafetyMonitor:
         w = self._tilt
         if w is None:
             return None
+        if w.after:
+            return self._creep_after(state, w) if sample.stream == "loads" else None
         for g in TILT_STATE_GUARDS:
             trip = g(state, cfg)
             if trip is not None:
@@ -555,30 +682,51 @@ class SafetyMonitor:
         if trip is not None:
             return Trip(trip.cause, trip.detail, t)
         if math.isfinite(state.angle_rad) and math.isfinite(share):
-            angles, shares = np.asarray(w.angles), np.asarray(w.shares)
-            if len(angles) >= cfg.trend_min_points and float(np.ptp(angles)) >= cfg.trend_min_span_rad:
-                fit = share_trend(angles, shares)
-                if fit is not None:
-                    trip = guard_cargo_shift(fit[0] + fit[1] * state.angle_rad, share, cfg)
-                    if trip is not None:
-                        return Trip(trip.cause, trip.detail, t)
-            elif len(shares) >= SHIFT_LOOKBACK + 2:
-                # no trend yet (the first 0.75 deg): a step of the share that holds for three samples against the
-                # share 50 ms before is a shift (a single odd frame is not)
-                now = float(np.median([*shares[-2:], share]))
-                before = float(shares[-SHIFT_LOOKBACK - 2])
-                if abs(now - before) > cfg.cargo_shift_share:
-                    return Trip(
-                        TripCause.CARGO_SHIFT,
-                        f"high-side share stepped to {now:.3f} from {before:.3f} before the trend was established",
-                        t,
+            return self._share_guards(w, state.angle_rad, share, t)
+        return None
+
+    def _creep_after(self, state: DeckState, w: _TiltWatch) -> Trip | None:
+        ld = state.loads
+        trip = guard_creep(w.ref_total_n, w.ref_front_share, ld.total_n, ld.front_share, state.angle_rad, self.cfg)
+        if trip is None:
+            return None
+        return Trip(trip.cause, f"{trip.detail} after the tilt, the deck level: the tilt is not kept", state.t_s)
+
+    def _share_guards(self, w: _TiltWatch, angle: float, share: float, t: float) -> Trip | None:
+        """The cargo-shift (or snap-through) jump checks and the lift trend on one load sample. The trend is a
+        running least-squares line (O(1) per sample); a sample off it by more than the shift threshold stays out
+        of it, and a jump counts when the median of SHIFT_HOLD samples is off (one odd frame is not a shift)."""
+        cfg, line = self.cfg, w.line
+        if line.n >= cfg.trend_min_points and line.span >= cfg.trend_min_span_rad:
+            fit = line.fit()
+            if fit is not None:
+                predicted = fit[0] + fit[1] * angle
+                r = share - predicted
+                held = _median([*w.resid, r]) if len(w.resid) == SHIFT_HOLD - 1 else r
+                w.resid.append(r)
+                if abs(held) > cfg.cargo_shift_share:
+                    trip = Trip(
+                        TripCause.CARGO_SHIFT, f"high-side share jumped to {share:.3f} off its trend {predicted:.3f}", t
                     )
-            w.angles.append(state.angle_rad)
-            w.shares.append(share)
-            if len(w.angles) % 5 == 0:  # the trend moves slowly: refit every fifth sample
-                trip = guard_lift_trend(np.asarray(w.angles), np.asarray(w.shares), state.angle_rad, cfg, t)
-                if trip is not None:
-                    return trip
+                    return shift_or_lift(trip, predicted, share, angle, fit, cfg)
+                if abs(r) > cfg.cargo_shift_share:
+                    return None  # an odd frame: not part of the trend
+        elif len(w.recent) >= SHIFT_LOOKBACK + 2:
+            # no trend yet (the first 0.75 deg): a step of the share that holds for three samples against the
+            # share 50 ms before is a shift (a single odd frame is not)
+            now = _median([w.recent[-2], w.recent[-1], share])
+            before = w.recent[0]
+            if abs(now - before) > cfg.cargo_shift_share:
+                trip = Trip(
+                    TripCause.CARGO_SHIFT,
+                    f"high-side share stepped to {now:.3f} from {before:.3f} before the trend was established",
+                    t,
+                )
+                return shift_or_lift(trip, before, now, angle, None, cfg)
+        w.recent.append(share)
+        line.add(angle, share)
+        if line.n % 5 == 0 and line.n >= cfg.trend_min_points and line.span >= cfg.trend_min_span_rad:
+            return lift_trend_trip(line.fit(), angle, cfg, t)  # the trend moves slowly: every fifth sample
         return None
 
     def _angle_step(self, sample: StampedSample, state: DeckState, w: _TiltWatch) -> Trip | None:

@@ -47,9 +47,10 @@ assert {k for _, k, _, _ in FAULTS} == set(FaultKind)  # every kind the simulato
 STATES = ("weighing", "tilting", "holding", "lowering")
 # faults that do not touch the measurement of a tilt under way: it completes (the event is logged all the same)
 HARMLESS_IN_TILT = {"strip_silent", "serial_crc_errors"}
-# ... and a creep that starts as the deck lowers the last 0.7 deg: the deck is level after ~14 mm, below the
-# creep guard (80 mm); the tilt stands and nothing watches the vehicle on a tilted-and-lowered group (known gap)
-BELOW_EVERY_GUARD = {("vehicle_creep", "lowering")}
+# faults every state's guards catch: a trip always follows, even when it comes after the deck is level again (a
+# creep that starts as the deck lowers the last 0.7 deg moves ~14 mm by level, below the 80 mm guard: the creep
+# guard watches on until the operator moves on, and the tilt it spoilt is not kept)
+ALWAYS_TRIPS = {"vehicle_creep"}
 TILT_DEG = 1.0
 
 
@@ -82,18 +83,15 @@ def _recover(st: Station, fault: Fault) -> None:
     """Clear the fault and bring the tractor group back to a clean READY (acknowledging, resetting, lowering)."""
     insp = st.insp
     st.deck.clear_faults()
-    # a simulated device that lost power reboots PRE-OPERATIONAL: the technician starts it again (the station
-    # does not yet restart a rebooted node by itself)
+    # a simulated device that lost power reboots PRE-OPERATIONAL: its boot-up message makes the station configure
+    # and start it again (drivers.canopen_common), nobody else does
     for dev in (st.ses.hw.strip, st.ses.hw.inclinometer):
 
         def back(d: Any = dev) -> bool:
             h = d.health()
-            return bool(h.heartbeat_ok and h.nmt_state in ("PRE-OPERATIONAL", "OPERATIONAL"))
+            return bool(h.heartbeat_ok and h.nmt_state == "OPERATIONAL")
 
-        wait(back, f"{dev.device} heartbeat back")
-        if dev.health().nmt_state != "OPERATIONAL":
-            dev.nmt_start()
-            wait(lambda d=dev: bool(d.health().nmt_state == "OPERATIONAL"), f"{dev.device} started again")  # type: ignore[misc]
+        wait(back, f"{dev.device} back and OPERATIONAL")
 
     def ack() -> None:
         if insp.daq.latest().drive_state.value == "fault" and insp.drive_fault_reason() is None:
@@ -166,7 +164,7 @@ def _case(st: Station, fid: str, fault: Fault, where: str, clean_load_n: float) 
         _reach(st, where)
         deck.inject(fault)
         wait(
-            lambda: len(insp.monitor.trips) > trips_before or insp.state is State.TILTED,
+            lambda: len(insp.monitor.trips) > trips_before or (insp.state is State.TILTED and fid not in ALWAYS_TRIPS),
             f"{fid} in {where}: a trip or the end of the tilt",
         )
         wait(st.drive_stopped, f"{fid} in {where}: the drive stopped")
@@ -178,7 +176,11 @@ def _case(st: Station, fid: str, fault: Fault, where: str, clean_load_n: float) 
             if REACTIONS[trip.cause] is Reaction.LOWER:
                 wait(lambda: "level_stop" in insp._tilt_t, "the deck lowered after the trip")
             came_from = next(r.source for r in reversed(insp.seq.history) if r.target is State.TRIPPED)
-            if came_from is State.TILTED:
+            if fid in ALWAYS_TRIPS:
+                assert trip.cause is TripCause.CREEP, (fid, where, trip)
+                assert g.tilt is None, (fid, where, "a tilt with a moving vehicle kept")
+                assert any("creep" in m or "not kept" in m for _, m in _new_events(st, n_events)), (fid, where)
+            elif came_from is State.TILTED:
                 pass  # the fault showed after the tilt had ended: its measurement stands, the trip is logged
             elif trip.cause in KEEP_TILT_ON:
                 # kept up to the trip, but it carries the fault: a cargo shift never passes, and no faulted
@@ -187,37 +189,16 @@ def _case(st: Station, fid: str, fault: Fault, where: str, clean_load_n: float) 
             else:
                 assert g.tilt is None, (fid, where, trip)
         else:
-            ok = fid in HARMLESS_IN_TILT or (fid, where) in BELOW_EVERY_GUARD
-            assert ok or g.tilt is None, (fid, where, "tilt kept")
+            assert fid in HARMLESS_IN_TILT or g.tilt is None, (fid, where, "tilt kept")
     assert st.max_angle_rad < HARD_MAX_ANGLE_RAD
     # the slowest detection is the 2 s data-age watchdog of a mute device: 2 deg at this 1 deg/s tilt
     assert st.max_angle_rad < (TILT_DEG + 2.5) * DEG, (fid, where, st.max_angle_rad / DEG)
     new = _new_events(st, n_events)
-    assert _logged(new) or (fid, where) in BELOW_EVERY_GUARD, (fid, where, new[-10:])
+    assert _logged(new), (fid, where, new[-10:])
     _recover(st, fault)
 
 
-# Known gaps (issue 14 follow-up, see the report): the safety assertions of the first states hold, but the
-# recovery to the next state does not: a rebooted switch strip stays PRE-OPERATIONAL / unhealthy for the tilt
-# interlocks, and after a creep the repeat tilt from TILTED waits for a standstill nobody re-evaluates there.
-KNOWN_RECOVERY_GAPS = {
-    "strip_silent": "a switch strip that rebooted is not started again by the station: the next tilt is refused",
-    "vehicle_creep": "standstill is not re-evaluated in TILTED: a repeat tilt after a creep is refused",
-}
-
-
-@pytest.mark.parametrize(
-    "fid",
-    [
-        # the strip case waits out a full step timeout before it fails: not run (it costs two minutes)
-        pytest.param(
-            f[0], marks=pytest.mark.xfail(reason=KNOWN_RECOVERY_GAPS[f[0]], strict=False, run=f[0] != "strip_silent")
-        )
-        if f[0] in KNOWN_RECOVERY_GAPS
-        else f[0]
-        for f in FAULTS
-    ],
-)
+@pytest.mark.parametrize("fid", [f[0] for f in FAULTS])
 def test_fault_matrix(station: Station, fid: str) -> None:
     st, insp = station, station.insp
     _, kind, target, params = next(f for f in FAULTS if f[0] == fid)

@@ -301,3 +301,38 @@ def test_time_scaled_free_run_delivers_every_frame(pty_link):
     assert transport.dropped_bytes == 0
     steps = np.diff([s.device_t_s for s in got])
     assert steps == pytest.approx(np.full(len(steps), PERIOD_S))
+
+
+class _Wire:
+    """A transport that keeps what is written, write by write."""
+
+    def __init__(self) -> None:
+        self.writes: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.writes.append(bytes(data))
+
+    def receive(self) -> bytes:
+        return b""
+
+    def close(self) -> None:
+        pass
+
+
+def test_frames_due_in_one_emit_go_out_in_one_write_with_the_same_bytes():
+    """Emitting 50 ms at once writes the five frames as one write, byte for byte what five emits write."""
+    loads = Loads(20_000.0, 21_000.0, 19_000.0, 18_000.0)
+    one, many = _Wire(), _Wire()
+    a = SimIndicator(loads, one, rate_hz=RATE_HZ, seed=5)
+    b = SimIndicator(loads, many, rate_hz=RATE_HZ, seed=5)
+    a.set_crc_error_rate(0.3)  # the seeded corruption draws in the same order either way
+    b.set_crc_error_rate(0.3)
+    assert a.emit(0.05) == 6  # frames at 0, 10, .., 50 ms
+    for k in range(6):
+        b.emit(k * PERIOD_S)
+    assert len(one.writes) == 1 and len(many.writes) == 6
+    assert one.writes[0] == b"".join(many.writes)
+    assert a.frames_sent == b.frames_sent == 6
+    a.set_silent(True)
+    a.emit(0.1)
+    assert len(one.writes) == 1 and a.frames_emitted == 11 and a.frames_sent == 6  # lost frames: no write

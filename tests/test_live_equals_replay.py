@@ -48,6 +48,8 @@ def test_a_repeated_tilt_replays_to_the_sealed_numbers(tmp_path: Path) -> None:
     first, second = trailer.tilt_attempts
     assert trailer.tilt is not None and min(trailer.tilt.t_s) >= second["t_start_s"] > first["t_end_s"]
 
+    sealed = LogRepository.open_read_only(str(db)).get_inspection(int(inspection_id)).results
+    assert len(sealed[-1].config_hash) == 64  # the config and catalogues that produced the verdict are named
     exported = LogRepository.open_read_only(str(db)).export_recording(int(inspection_id))
     # through the file format, as `review export` then `station replay` would
     rec = loads_recording(exported.dumps())

@@ -226,3 +226,157 @@ def test_bad_parameters_are_refused(vehicle):
         PadLoadModel(vehicle, pad_tare_n=-1.0)
     with pytest.raises(PadLoadError, match="cell_spacing_m"):
         PadLoadModel(vehicle, cell_spacing_m=0.0)
+
+
+# --- the cached tilt solver: the tilt mode's answer, to the bit ------------------------------------------------
+
+
+def _refollow(v, thetas: np.ndarray) -> np.ndarray:
+    """(high, low) per group (N, 6) from ONE fresh follow of the tilting path from level to the largest angle."""
+    from model import rollmodel as rm
+    from model.tilt import tilt_states
+
+    P = rm.model_arrays([v])
+    out = []
+    for theta, z in zip(thetas, tilt_states(P, thetas), strict=True):
+        F = rm.ScalarSystem(P.scaled_loads(np.cos(np.array([theta])))).tyre_forces(z)
+        out.append([F[i][0] + F[i][1] for i in range(3)] + [F[i][2] + F[i][3] for i in range(3)])
+    return np.array(out)
+
+
+def _deck_sweep(top_deg: float) -> np.ndarray:
+    """Deck angles (rad) of a tilt up to top_deg and back at 0.01 deg a frame, with the angles where the old cold
+    start jumped branch for one frame (lifts_below_max: 2.7575, 6.5475, 6.935 deg) and the snap-through."""
+    up = np.unique(np.concatenate([np.arange(0.0, top_deg, 0.01), [2.2650, 2.2675, 2.3325, 2.3350, 2.7575, 2.76]]))
+    up = up[up <= top_deg]
+    if top_deg > 6.94:
+        up = np.unique(np.concatenate([up, [6.5475, 6.55, 6.935, 6.94]]))
+    return np.radians(np.concatenate([up, up[::-1]]))
+
+
+@pytest.mark.parametrize(("name", "top_deg"), [("test1", 7.5), ("lifts_below_max", 7.2)])
+def test_the_deck_solver_gives_the_full_refollow_from_level(name, top_deg):
+    """Up and down through the snap-through of lifts_below_max (and up to its tip at 7.21 deg): the deck's solver
+    (path followed once and extended, warm starts within a step) equals a fresh follow of the path from level at
+    every frame; a few angles also against a follow from level to that angle alone."""
+    from model import rollmodel as rm
+    from model.tilt import tilt_states
+    from sim.scenarios import load_scenario
+
+    v = load_scenario(name).vehicle
+    m = PadLoadModel(v, noise_fraction=0.0)
+    assert m.solver is not None and m.solver.usable
+    sweep = _deck_sweep(top_deg)
+    got = np.array([np.concatenate(m.solver.axle_loads(float(t))) for t in sweep])
+    ref = _refollow(v, sweep)
+    scale = v.WAXL3 * G0
+    np.testing.assert_allclose(got, ref, rtol=0.0, atol=1e-9 * scale)
+    path = m.solver.path
+    assert path.follows <= 6  # followed a few times (to twice the angle asked), not at every frame
+    assert path.warm_solves > 0.8 * len(sweep) and path.rejected == 0
+    P = rm.model_arrays([v])
+    for deg in (2.2675, 2.335, 2.76, 6.935):
+        if deg < top_deg:
+            alone = tilt_states(P, np.radians([deg]))[0]
+            assert path.state(math.radians(deg)) == pytest.approx(alone, rel=1e-9, abs=1e-12), deg
+
+
+def test_the_deck_loads_stay_on_one_branch_through_the_snap_through():
+    """lifts_below_max going up at 0.0025 deg a frame: the load steps only where the path of equilibria snaps
+    (2.2675 and 2.335 deg, see below), each once and for good (no one-frame excursion), and down gives the same
+    loads at the same angles (the tilt mode has no memory of the direction)."""
+    from sim.scenarios import load_scenario
+
+    v = load_scenario("lifts_below_max").vehicle
+    m = PadLoadModel(v, noise_fraction=0.0)
+    assert m.solver is not None
+    up = np.radians(np.arange(0.0, 7.2, 0.0025))
+    hi_up = np.array([m.solver.axle_loads(float(t))[0] for t in up])
+    hi_down = np.array([m.solver.axle_loads(float(t))[0] for t in up[::-1]])[::-1]
+    np.testing.assert_allclose(hi_down, hi_up, rtol=0.0, atol=1e-9 * v.WAXL3 * G0)
+    step = np.abs(np.diff(hi_up, axis=0)).max(axis=1)
+    jumps = np.flatnonzero(step > 1000.0)
+    assert np.degrees(up[jumps + 1]) == pytest.approx([2.2675, 2.335], abs=1e-9)
+    for k in jumps:  # the frames after a jump stay on the new branch: no return
+        assert np.abs(hi_up[k + 2] - hi_up[k + 1]).max() < 100.0
+        assert np.abs(hi_up[k + 5] - hi_up[k]).max() > 1000.0
+
+
+def test_where_a_warm_or_cold_start_and_the_full_refollow_disagree_the_refollow_wins():
+    """lifts_below_max. (1) The old cold start (Newton from the level state at each angle) landed on the far branch
+    for single frames: 60-85 kN off the path at 2.7575, 6.935 deg, 10 kN at 6.5475. (2) On the path's step from
+    2.265 to 2.334 deg (the first fold lies inside it) the path's chord at 2.2675..2.3325 deg leads to the
+    middle branch, while Newton from the answer at 2.265 deg stays on the near one (0.8-2.1 kN less load on the
+    trailer's high side): the deck's solver takes no warm start there and gives the full re-follow's answer."""
+    from model import rollmodel as rm
+    from sim.scenarios import load_scenario
+
+    v = load_scenario("lifts_below_max").vehicle
+    P = rm.model_arrays([v])
+    m = PadLoadModel(v, noise_fraction=0.0)
+    assert m.solver is not None
+    angles = np.radians([2.265, 2.2675, 2.30, 2.3325, 2.7575, 6.5475, 6.935])
+    ref = _refollow(v, angles)
+    for theta, r in zip(angles, ref, strict=True):
+        assert np.concatenate(m.solver.axle_loads(float(theta))) == pytest.approx(r, rel=1e-9)
+
+    def newton_from(z0, theta):
+        sysm = rm.ScalarSystem(P.scaled_loads(np.cos(np.array([theta]))))
+        z0 = z0.copy()
+        z0[rm.IDX_A] = math.tan(theta)
+        z, ok = sysm.newton(z0, rm.TILT_UNKNOWNS)
+        assert ok
+        F = sysm.tyre_forces(z)
+        return np.array([F[i][0] + F[i][1] for i in range(3)])
+
+    for deg, off_kn in ((2.7575, 62.0), (6.5475, 9.0), (6.935, 84.0)):  # (1)
+        theta = math.radians(deg)
+        cold = newton_from(np.zeros(rm.N_Z), theta)
+        assert np.abs(cold - _refollow(v, np.array([theta]))[0, :3]).max() > off_kn * 1e3, deg
+    z_near = m.solver.path.state(math.radians(2.265))  # (2)
+    for k, deg in ((1, 2.2675), (2, 2.30), (3, 2.3325)):
+        warm = newton_from(z_near, math.radians(deg))
+        assert warm[2] - ref[k, 2] > 500.0, deg
+
+
+def test_the_last_angle_is_not_solved_again(vehicle):
+    m = quiet(vehicle)
+    assert m.solver is not None
+    first = m.loads(2 * DEG, {"trailer"})
+    solves = m.solver.solves
+    again = m.loads(2 * DEG, {"trailer": 1.0})  # same angle, another placement: the axle loads are kept
+    assert m.solver.solves == solves
+    assert again != first and m.loads(2 * DEG, {"trailer"}) == first
+    m.loads(2.01 * DEG, {"trailer"})
+    assert m.solver.solves == solves + 1
+
+
+def test_a_given_tilt_function_is_used_as_it_is(vehicle):
+    calls = []
+
+    def tilt(v, theta):
+        calls.append(theta)
+        return tilt_loads(v, theta)
+
+    m = PadLoadModel(vehicle, noise_fraction=0.0, tilt_fn=tilt)
+    assert m.solver is None
+    m.ideal(1 * DEG, {"trailer"})
+    assert calls == [1 * DEG]
+
+
+def test_tilt_loads_is_on_the_path_whatever_was_asked_before():
+    """model.tilt.tilt_loads / tilt_loads_many (kept path per vehicle, cold chord starts) give the full re-follow's
+    answer, the same bits in any order of calls, also at the angles where the old cold start jumped branch."""
+    from model.tilt import tilt_loads_many
+    from sim.scenarios import load_scenario
+
+    v = load_scenario("lifts_below_max").vehicle
+    degs = np.array([6.935, 2.7575, 0.5, 2.30, 6.5475, 2.335])
+    ref = _refollow(v, np.radians(degs))
+    first = [tilt_loads(v, math.radians(d)) for d in degs]
+    again = [tilt_loads(v, math.radians(d)) for d in degs[::-1]][::-1]
+    for a, b, r in zip(first, again, ref, strict=True):
+        assert (a.high_n, a.low_n) == (b.high_n, b.low_n)
+        assert np.concatenate([a.high_n, a.low_n]) == pytest.approx(r, rel=1e-9)
+    high, low = tilt_loads_many(v, np.radians(degs))
+    np.testing.assert_array_equal(np.hstack([high, low]), np.array([[*a.high_n, *a.low_n] for a in first]))

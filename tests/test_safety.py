@@ -19,11 +19,14 @@ from model.units import DEG
 from station.daq import DeckState
 from station.errors import SafetyTrip, SequenceError
 from station.inspection import KEEP_TILT_ON, Inspection
-from station.ports import DriveState, PadLoads
+from station.ports import DriveState, LoadSample, PadLoads
 from station.safety import (
     REACTIONS,
+    MotionDebounce,
     Reaction,
+    RunningLine,
     SafetyConfig,
+    Trip,
     TripCause,
     guard_angle_disagree,
     guard_angle_limit,
@@ -33,6 +36,9 @@ from station.safety import (
     guard_high_side,
     guard_lift_trend,
     is_standstill,
+    lift_trend_trip,
+    share_trend,
+    shift_or_lift,
     tilt_interlocks,
 )
 from station.sequencer import State
@@ -505,5 +511,200 @@ def test_a_tilt_ended_by_a_cargo_shift_is_kept_but_never_passes(analysed: str, v
         summary = insp.result_summary()
         assert summary["verdict"] == verdict
         assert bool(summary["verdict_notes"]) is (verdict != analysed)
+    finally:
+        insp.close()
+
+
+# --- the running share trend, standstill hysteresis, snap-through vs cargo shift, creep after the tilt --------
+@pytest.mark.parametrize("seed", range(8))
+def test_running_line_is_polyfit(seed: int) -> None:
+    """The monitor's O(1) running least-squares line gives np.polyfit's line (degree 1) to 1e-9 relative, at every
+    length, on a tilt's ramp of angles and on angles in random order."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(50, 4000))
+    if seed % 2:
+        x = rng.uniform(-1.0, 7.5, n) * DEG
+    else:
+        x = np.cumsum(rng.uniform(0.0, 0.02, n)) * DEG + rng.normal(0, 0.002 * DEG, n)
+    noise = rng.normal(0, float(rng.uniform(1e-4, 0.05)), n)
+    y = float(rng.uniform(0.4, 0.6)) - float(rng.uniform(0.5, 5.0)) * x + noise
+    line = RunningLine()
+    for k in range(n):
+        line.add(float(x[k]), float(y[k]))
+        if k % 37 == 1 or k == n - 1:
+            b, a = np.polyfit(x[: k + 1], y[: k + 1], 1)
+            fit = line.fit()
+            assert fit is not None
+            assert fit[0] == pytest.approx(a, rel=1e-9) and fit[1] == pytest.approx(b, rel=1e-9), k
+            assert line.span == pytest.approx(float(np.ptp(x[: k + 1])), rel=1e-12)
+            assert share_trend(x[: k + 1], y[: k + 1]) == pytest.approx(fit, rel=1e-9)
+
+
+def test_running_line_degenerate_and_lift_trend_equivalence() -> None:
+    line = RunningLine()
+    assert line.fit() is None and line.span == 0.0
+    for _ in range(5):
+        line.add(0.01, 0.4)
+    assert line.fit() is None  # every angle equal: no line (as share_trend)
+    # the lift-trend guard on the running fit decides exactly as on np.polyfit over the arrays
+    rng = np.random.default_rng(5)
+    angles = np.linspace(0, 4.0 * DEG, 400)
+    shares = 0.5 - (0.4 / (3.2 * DEG)) * angles + rng.normal(0, 0.002, 400)
+    line = RunningLine()
+    for k in range(len(angles)):
+        line.add(float(angles[k]), float(shares[k]))
+        if k + 1 >= CFG.trend_min_points and line.span >= CFG.trend_min_span_rad:
+            a = guard_lift_trend(angles[: k + 1], shares[: k + 1], float(angles[k]), CFG)
+            b = lift_trend_trip(line.fit(), float(angles[k]), CFG)
+            assert (a is None) == (b is None), k
+            if a is not None and b is not None:
+                assert a.cause is b.cause is TripCause.LIFT_PREDICTED
+
+
+def test_standstill_hysteresis_ignores_flapping_near_the_threshold() -> None:
+    """The motion test flickering (on and off every 0.1 s of data time, for 10 s) never ends a standstill; motion
+    that holds for standstill_release_s does; ``pending`` is set while the motion test fails."""
+    d = MotionDebounce(CFG.standstill_release_s)
+    for k in range(1000):
+        moving = (k // 10) % 2 == 0
+        assert d.update(k * 0.01, moving) is False
+        assert d.pending is moving
+    t0 = 20.0
+    assert d.update(t0, True) is False and d.pending
+    assert d.update(t0 + CFG.standstill_release_s - 0.01, True) is False
+    assert d.update(t0 + CFG.standstill_release_s, True) is True
+    assert d.update(t0 + CFG.standstill_release_s + 0.01, False) is False and not d.pending
+
+
+def test_ready_does_not_flap_on_a_flickering_motion_flag() -> None:
+    """End to end on the scripted deck: the indicator's motion flag flickering (one frame in ten) with a stationary
+    vehicle keeps READY (no 'vehicle moving' transition); the tilt waits while the flag is up; a vehicle that moves
+    for real loses READY."""
+    deck = FakeDeck(seed=17)
+    insp = make_inspection(deck)
+    emit = deck.emit
+    flicker = {"on": False}
+
+    def emit_flagged(raw: object) -> None:
+        if isinstance(raw, LoadSample) and flicker["on"]:
+            raw = replace(raw, motion=deck.samples_sent % 10 == 0)
+        emit(raw)
+
+    deck.emit = emit_flagged  # type: ignore[method-assign]
+    try:
+        insp.start("T1", "tractor-semitrailer", "op")
+        to_ready(deck, insp, FRONT)
+        insp.weigh()
+        insp.next_group()
+        to_ready(deck, insp, TRACTOR)
+        flicker["on"] = True
+        n_motion = 0
+        for _ in range(600):
+            deck.step()
+            assert insp.state is State.READY
+            if deck.samples_sent % 10 == 0:
+                n_motion += 1
+        assert n_motion > 0
+        flicker["on"] = False
+        deck.step(5)
+        assert insp.guard_tilt_allowed() is None
+        deck.front_shift = 0.0
+        deck.noise_n = 5000.0  # the vehicle moves: the scale total varies far above the threshold
+        deck.step(2)
+        assert "not at standstill" in (insp.guard_tilt_allowed() or "")  # at once, before READY is lost
+        deck.step_until(lambda: insp.state is State.SETTLING, limit=400)
+    finally:
+        insp.close()
+
+
+def test_a_snap_through_near_lift_is_a_wheel_lift_not_a_cargo_shift() -> None:
+    """A drop of the high-side share off its trend, in a vehicle whose trend reaches lift inside the deck's range
+    (a soft-sprung body snapping over), is a wheel lift (HIGH_SIDE_LOAD, lower, verdict by the deck); the same
+    drop on an ordinary vehicle, or a jump uphill, stays a cargo shift."""
+    shift = Trip(TripCause.CARGO_SHIFT, "jump", 1.0)
+    near = (0.5, -0.4 / (6.6 * DEG))  # the trend reaches min_high_share 0.10 at 6.6 deg
+    far = (0.5, -0.4 / (20.0 * DEG))  # ... at 20 deg: an ordinary vehicle
+    t = shift_or_lift(shift, 0.357, 0.297, 2.33 * DEG, near, CFG)
+    assert t.cause is TripCause.HIGH_SIDE_LOAD and "6.60 deg" in t.detail and t.t_s == 1.0
+    assert shift_or_lift(shift, 0.45, 0.40, 2.33 * DEG, far, CFG) is shift
+    assert shift_or_lift(shift, 0.357, 0.417, 2.33 * DEG, near, CFG) is shift  # uphill: not a lift
+    # no trend yet, but the share fell to within twice the guard: a lift
+    assert shift_or_lift(shift, 0.30, 0.18, 0.5 * DEG, None, CFG).cause is TripCause.HIGH_SIDE_LOAD
+    assert shift_or_lift(shift, 0.50, 0.45, 0.5 * DEG, None, CFG) is shift
+
+
+def test_one_odd_frame_is_not_a_cargo_shift_and_a_snap_near_lift_ends_as_a_lift() -> None:
+    """On the scripted deck, a vehicle whose trend reaches lift at 6.6 deg: one frame far off the share trend
+    does not trip; a drop that holds does, as a wheel lift, and the tilt up to it is kept for the verdict."""
+    deck = FakeDeck(seed=19)
+    insp = make_inspection(deck)
+    emit = deck.emit
+    odd = {"at": -1}
+
+    def emit_odd(raw: object) -> None:
+        if isinstance(raw, LoadSample) and deck.samples_sent == odd["at"]:
+            ld = raw.loads
+            total = ld.high_front_n + ld.high_rear_n + ld.low_front_n + ld.low_rear_n
+            raw = replace(raw, loads=PadLoads(total / 2, total / 2, 0.0, 0.0))  # all on the high side, one frame
+        emit(raw)
+
+    deck.emit = emit_odd  # type: ignore[method-assign]
+    try:
+        insp.start("SNAP", "tractor-semitrailer", "op")
+        to_ready(deck, insp, FRONT)
+        insp.weigh()
+        insp.next_group()
+        k = (0.5 - CFG.min_high_share) / math.tan(6.6 * DEG)
+        to_ready(deck, insp, Group(140e3, k, TRACTOR.axles))
+        insp.tilt()
+        deck.step(150)  # 1.5 deg: the trend is established
+        odd["at"] = deck.samples_sent + 2
+        deck.step(20)
+        assert insp.monitor.latched is None and insp.state is State.TILTING
+        deck.share_shift = 0.06  # the body snaps over: the high side unloads and stays so
+        deck.step_until(lambda: insp.monitor.latched is not None, limit=50)
+        trip = insp.monitor.latched
+        assert trip is not None and trip.cause is TripCause.HIGH_SIDE_LOAD, trip
+        assert "wheel lifting" in trip.detail
+        deck.step(800)
+        assert abs(deck.angle) <= insp.config.home_tol_rad
+        g = insp.recording().group("tractor_rear")
+        assert g is not None and g.tilt is not None and set(g.tilt.direction) == {"up"}
+    finally:
+        insp.close()
+
+
+def test_creep_after_the_tilt_is_caught_and_the_tilt_not_kept() -> None:
+    """A creep that begins as the deck lowers the last part of the way is below the guard when the deck is level:
+    the creep guard watches on in TILTED, trips, and the tilt it spoilt is not kept (with the reason); the next
+    group's drive-off is not a creep (the watch ends when the operator moves on)."""
+    deck = FakeDeck(seed=23)
+    insp = make_inspection(deck)
+    try:
+        _to_state(deck, insp, "lowering")
+        deck.step_until(lambda: deck.angle < 0.3 * DEG)
+        deck.front_shift = 0.004  # below the 0.01 guard
+        deck.step_until(lambda: insp.state is State.TILTED)
+        assert insp.monitor.latched is None
+        assert insp.recording().group("tractor_rear").tilt is not None  # type: ignore[union-attr]
+        for k in range(1, 20):  # the vehicle keeps rolling
+            deck.front_shift = 0.004 + 0.001 * k
+            deck.step(10)
+        trip = insp.monitor.latched
+        assert trip is not None and trip.cause is TripCause.CREEP and "after the tilt" in trip.detail
+        assert insp.state is State.TRIPPED
+        assert insp.recording().group("tractor_rear").tilt is None  # type: ignore[union-attr]
+        texts = [e.text for e in insp.snapshot().events]
+        assert any("tilt not kept" in x and "creep" in x for x in texts), texts[-5:]
+        deck.front_shift = 0.0
+        deck.step(200)
+        insp.acknowledge_fault()
+        deck.step_until(lambda: insp.state is State.READY)
+        insp.tilt()
+        deck.step_until(lambda: insp.state is State.TILTED)
+        insp.next_group()
+        deck.front_shift = 0.2  # the tractor drives off: not watched any more
+        deck.step(50)
+        assert insp.monitor.latched is None
     finally:
         insp.close()

@@ -50,3 +50,14 @@ def test_the_consumer_entry_is_masked_into_its_16_bit_field() -> None:
     for node, ms in ((127, 300_000), (127, 0), (0, 300), (128, 300)):
         with pytest.raises(ConfigurationError):
             consumer_entry(node, ms)
+
+
+def test_config_hash_names_the_config_and_catalogues_in_use(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from station.config import DEFAULT_PATH, config_hash, load_station_config
+
+    base = config_hash(load_station_config())
+    assert len(base) == 64 and int(base, 16) >= 0
+    assert config_hash(load_station_config()) == base  # the same files: the same hash
+    edited = tmp_path / "station.toml"
+    edited.write_text(DEFAULT_PATH.read_text().replace("target_deg = 6.0", "target_deg = 5.5"))
+    assert config_hash(load_station_config(edited)) != base

@@ -493,3 +493,78 @@ def test_snapshot_lists_disabled_actions_with_reasons(deck: FakeDeck, insp: Insp
 def test_safety_config_rejects_an_angle_above_the_hard_limit() -> None:
     with pytest.raises(ValueError, match="7.5"):
         SafetyConfig(max_angle_rad=8.0 * DEG)
+
+
+@pytest.mark.parametrize("where", ["weighed", "tilted"])
+def test_standstill_is_watched_after_the_weighing_and_the_tilt(deck: FakeDeck, insp: Inspection, where: str) -> None:
+    """WEIGHED and TILTED have no step back to SETTLING, but the next tilt needs a standstill now: a vehicle that
+    moves there loses it (logged), the tilt is refused, and it is regained once the vehicle stands again."""
+    insp.start("T1", "tractor-semitrailer", "op")
+    to_ready(deck, insp, FRONT)
+    insp.weigh()
+    insp.next_group()
+    to_ready(deck, insp, TRACTOR)
+    if where == "weighed":
+        insp.weigh()
+    else:
+        tilt_group(deck, insp)
+        insp.monitor.disarm_tilt()  # (the creep guard after the tilt is test_safety's; here only the standstill)
+    state = insp.state
+    deck.step(120)
+    assert insp.guard_tilt_allowed() is None
+    deck.noise_n = 5000.0  # the vehicle moves on the scale
+    deck.step(2)
+    assert "not at standstill" in (insp.guard_tilt_allowed() or "")  # refused at once
+    deck.step(200)
+    assert insp.state is state
+    assert any("vehicle moves on the scale" in e.text for e in insp.snapshot().events)
+    with pytest.raises(SequenceError, match="not at standstill"):
+        insp.repeat_tilt() if where == "tilted" else insp.tilt()
+    deck.noise_n = 20.0  # it stands again
+    deck.step(150)
+    assert insp.guard_tilt_allowed() is None
+
+
+def test_a_step_of_the_load_at_rest_still_ends_the_standstill(deck: FakeDeck, insp: Inspection) -> None:
+    """The hysteresis (standstill_release_s, shorter than the standstill window) does not swallow a step of the
+    load at rest (a shift while weighing): the motion test fails for one window, READY is lost and it is logged."""
+    insp.start("T1", "tractor-semitrailer", "op")
+    to_ready(deck, insp, FRONT)
+    insp.weigh()
+    insp.next_group()
+    to_ready(deck, insp, TRACTOR)
+    deck.step(50)
+    deck.share_shift = 0.05  # the load steps sideways and stays
+    deck.step_until(lambda: insp.state is State.SETTLING, limit=150)
+    assert any("vehicle moving" in e.text for e in insp.snapshot().events)
+    deck.step_until(lambda: insp.state is State.READY, limit=400)
+
+
+@pytest.mark.parametrize("where", ["ready", "weighed"])
+def test_a_creep_too_slow_for_the_motion_tests_ends_the_standstill(
+    deck: FakeDeck, insp: Inspection, where: str
+) -> None:
+    """A vehicle rolling slowly along the pads (the front share moving 0.006 per s: the window's spread stays
+    below every motion threshold) has moved away from where it stopped: the standstill ends all the same."""
+    insp.start("T1", "tractor-semitrailer", "op")
+    to_ready(deck, insp, FRONT)
+    insp.weigh()
+    insp.next_group()
+    to_ready(deck, insp, TRACTOR)
+    if where == "weighed":
+        insp.weigh()
+    deck.step(50)
+
+    def lost() -> bool:
+        if where == "ready":
+            return insp.state is State.SETTLING
+        return any("vehicle moves on the scale" in e.text for e in insp.snapshot().events)
+
+    k = 0
+    while not lost():
+        k += 1
+        assert k < 1000, "the creep was not seen"
+        deck.front_shift = 0.00006 * k
+        deck.step()
+    assert deck.front_shift < insp.config.safety.creep_front_share  # before the tilt's own creep guard would
+    assert "not at standstill" in (insp.guard_tilt_allowed() or "")

@@ -323,3 +323,81 @@ def test_inputs_and_configuration_by_sdo(deck: Deck) -> None:
     assert 30 not in deck.strip.closed
     deck.run(0.1, 0.01)
     assert 30 in deck.strip.closed and deck.device.headers_sent > headers
+
+
+def test_rebooted_strip_is_configured_and_started_again(deck: Deck) -> None:
+    """A strip that lost power reboots PRE-OPERATIONAL with its scan time from zero: its boot-up message makes the
+    driver configure and start it again (no technician), and its new images are taken in, not dropped as
+    reordered."""
+    deck.device.go_silent()
+    deck.run(0.5, 0.01)
+    assert not deck.strip.health().heartbeat_ok
+    images = deck.strip.images
+    deck.device.recover()
+    for _ in range(2000):  # data-time steps: the restart runs on the driver's own thread
+        deck.step(0.01)
+        if deck.device.nmt_state == 5 and deck.strip.images > images + 3:
+            break
+    assert deck.device.nmt_state == 5
+    assert wait_until(lambda: deck.strip.health().nmt_state == "OPERATIONAL")
+    h = deck.strip.health()
+    assert h.heartbeat_ok and h.errors.get("restarts") == 1  # (its first boot-up, before the start, is not one)
+    assert "reordered_images" not in h.errors
+    assert deck.strip.images > images + 3
+
+
+# ---- the simulated strip's transmissions, frame by frame ----------------------------------------------------------
+
+
+class _Frames(can.Listener):
+    def __init__(self) -> None:
+        self.frames: list[tuple[int, bytes]] = []
+        self.lock = threading.Lock()
+        self.ignore = -1
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == self.ignore:
+            return
+        with self.lock:
+            self.frames.append((msg.arbitration_id, bytes(msg.data)))
+
+    def take(self, n: int) -> list[tuple[int, bytes]]:
+        assert wait_until(lambda: len(self.frames) >= n)
+        time.sleep(0.01)  # a frame more than expected would have arrived by now (checked by the caller)
+        with self.lock:
+            out, self.frames = self.frames, []
+        return out
+
+
+def test_strip_sends_on_change_and_on_its_event_timer_only(deck_network: canopen.Network, raw_bus: can.BusABC):
+    """Change of state: the changed TPDO and the header in the scan that saw it (also for a source that mutates
+    one set in place); nothing while the inputs stand; every TPDO and the header when the 100 ms timer runs out."""
+    closed: set[int] = set()
+    dev = StripDevice(deck_network, lambda: closed, NODE)
+    frames = _Frames()
+    notifier = can.Notifier(raw_bus, [frames], timeout=0.05)
+    try:
+        dev.tick(0.0)  # boot-up, heartbeat
+        dev.node.nmt.enter(5)
+        assert all(i == 0x700 + NODE for i, _ in frames.take(2))
+        frames.ignore = 0x700 + NODE  # heartbeats from here on are not what this test is about
+        dev.tick(0.001)  # first operational scan: every TPDO (nothing sent yet) and the header
+        got = frames.take(5)
+        assert [i for i, _ in got] == [*TPDO_IDS, HEADER_ID]
+        closed.add(9)  # the same set object, changed in place
+        dev.tick(0.002)
+        assert frames.take(2) == [(TPDO_IDS[0], bytes([0, 0x02, 0, 0, 0, 0, 0, 0])), (HEADER_ID, frames_header(2))]
+        for k in range(3, 101):  # inputs stand: silent up to the event timer (100 ms after the last send)
+            dev.tick(k / 1000)
+        time.sleep(0.02)
+        assert frames.frames == []
+        dev.tick(0.1015)  # TPDO1 was last sent at 2 ms, the others at 1 ms: theirs run out first
+        assert [i for i, _ in frames.take(4)] == [*TPDO_IDS[1:], HEADER_ID]
+    finally:
+        notifier.stop()
+        dev.close()
+
+
+def frames_header(t_ms: int) -> bytes:
+    """The header TPDO at data time t_ms: scan counter (1 ms scans) and scan time in us."""
+    return struct.pack("<II", t_ms, t_ms * 1000)

@@ -131,3 +131,18 @@ def test_bad_layouts_are_clear_errors() -> None:
         VehicleMotion(VehicleLayout((AxleLayout("front", 0.0, axle_tyres(1.0, 0.0, 0.3)),))).front_position_for_group(
             "trailer", SCALE
         )
+
+
+def test_closed_switches_follow_every_move_and_repeat_while_standing() -> None:
+    m = VehicleMotion(tractor_semitrailer(), x_front_m=0.0, lateral_offset_m=0.0)
+    standing = m.closed_switches(STRIP)
+    assert standing and m.closed_switches(STRIP) is standing  # scanned at 1 kHz: the same answer, not rebuilt
+    m.set_lateral_offset(0.1)
+    moved = m.closed_switches(STRIP)
+    assert moved != standing and moved == VehicleMotion(m.layout, lateral_offset_m=0.1).closed_switches(STRIP)
+    other = StripPlacement(x_m=2.0, width_m=0.02, geometry=StripGeometry())
+    assert m.closed_switches(other) == frozenset()
+    m.drive(1.0)
+    for _ in range(1000):
+        m.step(0.001)
+    assert m.x_front_m > 0.2 and m.closed_switches(STRIP) == frozenset()  # the front tyres rolled off the strip

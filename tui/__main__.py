@@ -1,12 +1,17 @@
-"""`python -m tui [--sim] [--config FILE] [--db PATH] [--scenario NAME] [--time-scale K]`: the operator console.
+"""`station console [--sim] [--config FILE] [--db PATH] [--scenario NAME] [--time-scale K]`: the operator console.
 
-`station console` starts this module (the station package never imports the console)."""
+Also installed as `station-console` and runnable as `python -m tui`. The `station` program (tiltdeck.launcher)
+registers this module as its ``console`` command (HELP, add_arguments, run); the station package never imports
+the console.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from collections.abc import Sequence
+
+HELP = "open the operator console (Textual); --sim for the simulated deck"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -18,10 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ticket-dir", metavar="DIR", default=None, help="where ticket files go (default [ticket])")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="station console", description="The tilt-deck operator console.")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
+def run(args: argparse.Namespace) -> int:
+    """Open the station and the console over it; 2 when the station cannot start (the message says why)."""
     from .app import make_app
     from .session import SessionError
 
@@ -39,6 +42,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     app.run()
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="station console", description="The tilt-deck operator console.")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

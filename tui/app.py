@@ -464,7 +464,8 @@ class StationConsole(App[None]):
         def job() -> None:
             from station import ticket as tk
 
-            out = tk.reprint(self.session.repo, iid, tk.FileBackend(self.session.ticket_dir or Path("tickets")))
+            printer = self.session.printer or tk.FileBackend(self.session.ticket_dir or Path("tickets"))
+            out = tk.reprint(self.session.repo, iid, printer)
             text = f"ticket printed: {out.message}" if out.ok else f"! ticket not printed: {out.message}"
             post_call(self, self.set_message, text)
 

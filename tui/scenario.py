@@ -22,7 +22,7 @@ EMPTY_DECK = "-"
 
 def scenario_choices(directory: object = None) -> list[tuple[str, str]]:
     """(name, title) of the scenarios in config/scenarios, the default first."""
-    from station.hardware import scenario_titles  # the station's factory owns the simulator
+    from station.session import scenario_titles  # the station's composition root owns the simulator
 
     out = scenario_titles()
     out.sort(key=lambda nt: (nt[0] != DEFAULT_SCENARIO, nt[0]))

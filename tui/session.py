@@ -1,8 +1,8 @@
 """What the console drives: a ``ConsoleSession`` (the station's Inspection, its log, and on the simulated deck
 the training controls). The console only calls these methods; it never opens a bus or a port itself.
 
-``build_session(config_path, sim=..., db=..., scenario=..., time_scale=...)`` wires the station layer for a live
-console: hardware (real or simulated) -> HardwareDeckPort -> Inspection with the SQLite log and the file ticket.
+``build_session(config_path, sim=..., db=..., scenario=..., time_scale=...)`` opens the station for a live console
+through station.session.open_station (the one composition root), with the analysis in a process of its own.
 """
 
 from __future__ import annotations
@@ -13,11 +13,15 @@ import traceback
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from model.recording import OperatorEntries
+
+if TYPE_CHECKING:
+    from station.session import TrainingControls
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +181,9 @@ class InspectionLike(Protocol):
 class ConsoleSession:
     """Everything one console needs. ``sim_deck`` is None on real hardware (no training controls then).
 
-    ``vehicle_classes``: class name -> (threshold in g, its source); ``data_dir``: where the PIN file lives.
+    ``vehicle_classes``: class name -> (threshold in g, its source); ``data_dir``: where the PIN file lives;
+    ``training``: the station's TrainingControls (built from ``sim_deck``, ``mover`` and ``scenario`` when a
+    session is put together by hand, as the tests do).
     """
 
     inspection: InspectionLike
@@ -186,14 +192,22 @@ class ConsoleSession:
     vehicle_classes: Mapping[str, tuple[float, str]] = field(default_factory=lambda: {"general": (0.35, "")})
     repo: Any = None  # station.log.repository.LogRepository
     ticket_dir: Path | None = None
+    printer: Any = None  # the station's ticket printer ([ticket] backend); None: files in ticket_dir
     data_dir: Path = Path(".")
-    sim_deck: Any = None  # sim.deck.SimDeck
+    sim_deck: Any = None  # the simulated deck (its clock and truth, for tests and benches)
     mover: Any = None  # station.deck_port.SimVehicleMover
-    scenario: Any = None  # sim.scenarios.Scenario (its truth, for training)
-    calibration: Any = None  # a station-layer calibration service, when the build has one
+    scenario: Any = None  # the training scenario (its data sheet and truth)
+    calibration: Any = None  # station.calibration.CalibrationService
     max_angle_rad: float = 7.5 * 0.017453292519943295  # the deck's angle limit (gauge full scale), rad
     strip_switches: int = 256
     closers: list[Callable[[], None]] = field(default_factory=list)
+    training: TrainingControls | None = None
+
+    def __post_init__(self) -> None:
+        if self.training is None and self.sim_deck is not None:
+            from station.session import TrainingControls
+
+            self.training = TrainingControls(self.sim_deck, self.mover, self.scenario)
 
     @property
     def is_sim(self) -> bool:
@@ -216,53 +230,32 @@ class ConsoleSession:
         to_dict = getattr(r, "to_dict", None)
         return dict(to_dict()) if callable(to_dict) else None
 
-    # --- training (simulated deck only) ------------------------------------------------------
+    # --- training (simulated deck only): the station's TrainingControls -----------------------------------------
     def drive_to_group(self, index: int) -> str:
         """Drive the simulated vehicle until group ``index`` (0 = front) is on the scale; returns what it did."""
-        if self.mover is None:
-            return "no simulated vehicle on this deck"
-        groups = self.mover.groups()
-        if not 0 <= index < len(groups):
-            self.mover.drive_off()
-            return "driving off the deck"
-        self.mover.drive_to_group(index)
-        return f"driving the {groups[index].replace('_', ' ')} onto the scale"
+        return self.training.drive_to_group(index) if self.training else "no simulated vehicle on this deck"
 
     def drive_forward(self, speed_mps: float = 0.5) -> str:
-        if self.mover is None:
-            return "no simulated vehicle on this deck"
-        self.mover.vehicle.drive(speed_mps)
-        return f"driving forward at {speed_mps:.1f} m/s"
+        return self.training.drive_forward(speed_mps) if self.training else "no simulated vehicle on this deck"
 
     def stop_vehicle(self) -> str:
-        if self.mover is None:
-            return "no simulated vehicle on this deck"
-        self.mover.vehicle.stop()
-        return "vehicle braking to a stop"
+        return self.training.stop_vehicle() if self.training else "no simulated vehicle on this deck"
 
     def inject_fault(self, kind: str, target: str | None = None) -> str:
-        if self.sim_deck is None:
+        if self.training is None:
             return "faults can only be injected on the simulated deck"
-        from sim.faults import fault_from_mapping  # tui may use the sim for training; station does the wiring
-
-        data: dict[str, Any] = {"kind": kind}
-        if target:
-            data["target"] = target
-        f = self.sim_deck.inject(fault_from_mapping(data, "instructor fault"))
-        return f"injected {f.kind.value} on {f.target}"
+        return self.training.inject_fault(kind, target)
 
     def clear_faults(self) -> str:
-        if self.sim_deck is None:
-            return "no simulated deck"
-        self.sim_deck.clear_faults()
-        return "all injected faults cleared"
+        return self.training.clear_faults() if self.training else "no simulated deck"
+
+    def active_faults(self) -> list[str] | None:
+        """``kind@target`` of the faults active now (None: no simulated deck)."""
+        return self.training.active_faults() if self.training else None
 
     def truth(self) -> dict[str, Any] | None:
         """The scenario's true values (training comparison), or None."""
-        if self.scenario is None:
-            return None
-        t = getattr(self.scenario, "truth", None)
-        return dict(t()) if callable(t) else None
+        return self.training.truth() if self.training else None
 
     def close(self) -> None:
         """Close everything the session opened, last opened first."""
@@ -285,142 +278,62 @@ def build_session(
     data_dir: str | Path | None = None,
     analyse: Callable[[Any], Any] | None = None,
     analysis_options: Any = None,
+    virtual_time: bool | None = None,
 ) -> ConsoleSession:
-    """Build the station for the console (devices open, acquisition running). Raises SessionError.
+    """Build the station for the console through station.session.open_station (devices open, acquisition
+    running). Raises SessionError.
 
     The analysis runs in its own process (``AnalysisProcess``, with ``analysis_options``: a
-    model.analysis.AnalysisOptions, None for the defaults) unless ``analyse`` is given (tests)."""
-    from station.cli import inspect as headless
+    model.analysis.AnalysisOptions, None for the defaults) unless ``analyse`` is given (tests). ``virtual_time``:
+    the simulated deck's clock (see station.session.open_station; None: its default)."""
     from station.config import load_station_config
-    from station.deck_port import HardwareDeckPort, SimVehicleMover
-    from station.hardware import build_hardware, build_sim_deck
-    from station.inspection import Inspection, LogSampleSink, RepositoryLog, entries_problem
-    from station.log.repository import LogRepository
-    from station.log.writer import SampleWriter
+    from station.session import open_station
+    from station.supervisor import station_data_dir
 
     try:
         cfg = load_station_config(config_path)
     except ValueError as exc:
         raise SessionError(getattr(exc, "user_message", str(exc))) from None
-    use_sim = sim if sim is not None else cfg.hardware.kind == "sim"
-    if scenario and not use_sim:
-        raise SessionError("a scenario needs the simulated deck: add --sim")
-    scale = time_scale if time_scale is not None else cfg.hardware.time_scale
-    if not scale > 0:
-        raise SessionError(f"time scale must be > 0, got {scale}")
-    closers: list[Callable[[], None]] = []
-    session_scenario = None
+    stack = ExitStack()
     try:
-        repo = LogRepository.open(db or cfg.log.url)
-        closers.append(repo.close)
-        repo.ensure_station(cfg.station.id, cfg.station.name)
-        writer = SampleWriter(repo.engine)
-        closers.append(writer.close)
-        deck = None
-        if use_sim:
-            deck = build_sim_deck(cfg, time_scale=scale, scenario=scenario)
-            if scenario:
-                session_scenario = getattr(deck, "scenario", None) or _load_scenario(scenario)
-        hw = build_hardware(cfg, sim=use_sim, sim_deck=deck, time_scale=scale)
-        closers.append(hw.close)
-        d = cfg.deck
-        port = HardwareDeckPort(
-            hw,
-            max_angle_rad=d.max_angle_rad,
-            scale_length_m=d.scale_end_x_m - d.scale_start_x_m,
-            tare_high_n=d.pad_tare_high_n,
-            tare_low_n=d.pad_tare_low_n,
-            clock=hw.clock.now_s,
-        )
-        closers.append(port.close)
-        tdir = Path(ticket_dir) if ticket_dir is not None else Path(cfg.ticket.directory)
-        log_store = RepositoryLog(repo, cfg.station.id, str(tdir), software_version=headless._version())
-        log_store.recover_open()
         if analyse is None:
             runner = AnalysisProcess(analysis_options)
-            closers.append(runner.close)
+            stack.callback(runner.close)
             runner.start()
             analyse = runner
-        insp = Inspection(
-            port,
-            _inspection_config(headless, cfg),
-            sink=LogSampleSink(writer),
-            log_store=log_store,
-            clock=hw.clock.now_s,
-            ticket_writer=log_store.ticket_writer,
-            analyse=analyse,
-            entries_check=entries_problem,
-        )
-        insp.open()
-        closers.append(insp.close)
-        from station.calibration import CalibrationService
-
-        calibration = CalibrationService(
-            hw,
-            port,
-            insp,
-            repo,
-            cfg.station.id,
-            interval_days=cfg.calibration.interval_days,
-            policy=cfg.calibration.overdue,
-            full_scale_n=cfg.loadcells.full_scale_n,
-            level_tol_rad=insp.config.safety.level_tol_rad,
-        )
-        insp.start_checks.append(calibration.start_refusal)
-        log_store.ticket_extras = lambda: headless.ticket_extras(cfg, repo)
-        mover = None
-        if deck is not None and getattr(deck.world, "vehicle", None) is not None:
-            speed = float(getattr(session_scenario, "approach_speed_mps", 1.0))
-            mover = SimVehicleMover(
-                deck.world.vehicle,
-                (d.scale_start_x_m + d.scale_end_x_m) / 2,
-                speed,
-                scale_m=(d.scale_start_x_m, d.scale_end_x_m),
-                strip_x_m=d.strip_x_m,
+        st = stack.enter_context(
+            open_station(
+                cfg,
+                sim=sim,
+                db=db,
+                scenario=scenario,
+                time_scale=time_scale,
+                virtual_time=virtual_time,
+                ticket_dir=ticket_dir,
+                analyse=analyse,
             )
+        )
         return ConsoleSession(
-            inspection=insp,
+            inspection=st.inspection,
             station_id=cfg.station.id,
             station_name=cfg.station.name,
             vehicle_classes={k: (v.threshold_g, v.source) for k, v in cfg.thresholds.items()},
-            repo=repo,
-            ticket_dir=tdir,
+            repo=st.repo,
+            ticket_dir=st.ticket_dir,
+            printer=st.store.printer,
             data_dir=Path(data_dir) if data_dir is not None else station_data_dir(cfg.station.data_dir),
-            sim_deck=deck,
-            mover=mover,
-            scenario=session_scenario,
-            calibration=calibration,
-            max_angle_rad=d.max_angle_rad,
+            sim_deck=st.deck,
+            mover=st.mover,
+            scenario=st.scenario,
+            calibration=st.calibration,
+            max_angle_rad=cfg.deck.max_angle_rad,
             strip_switches=cfg.strip.switches,
-            closers=closers,
+            closers=[stack.close],
+            training=st.training,
         )
     except BaseException as exc:
-        for fn in reversed(closers):
-            try:
-                fn()
-            except Exception:  # noqa: BLE001
-                log.exception("closing after a failed start")
+        stack.close()
         known = hasattr(exc, "user_message") or isinstance(exc, (ValueError, OSError, RuntimeError))
         if known and not isinstance(exc, SessionError):
             raise SessionError(getattr(exc, "user_message", None) or f"{type(exc).__name__}: {exc}") from None
         raise
-
-
-def _inspection_config(headless: Any, cfg: Any) -> Any:
-    """InspectionConfig from the station config, derived the way `station inspect` does it."""
-    fn = getattr(headless, "inspection_config_from", None) or getattr(headless, "inspection_config", None)
-    if fn is None:
-        raise SessionError("this build's station.cli.inspect has no inspection_config_from(config)")
-    return fn(cfg)
-
-
-def _load_scenario(name: str) -> Any:
-    import importlib
-
-    return importlib.import_module("sim.scenarios").load_scenario(name)
-
-
-def station_data_dir(configured: str) -> Path:
-    from station.supervisor import station_data_dir as find
-
-    return find(configured)

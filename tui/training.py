@@ -1,7 +1,7 @@
 """The Training screen (simulated deck only): the scenario and its vehicle data sheet (tyres, suspensions, ratings:
 what the trainee enters), choosing another scenario (``o``), the instructor's fault panel (sim/faults.py kinds,
-injected live) with the faults active now, and the debrief: the trainee's loads, tracks, CG height and
-threshold against the scenario's truth. Loads in kg, lengths in m, thresholds in g.
+injected live through the station's TrainingControls) with the faults active now, and the debrief: the trainee's
+loads, tracks, CG height and threshold against the scenario's truth. Loads in kg, lengths in m, thresholds in g.
 """
 
 from __future__ import annotations
@@ -57,12 +57,10 @@ def data_sheet(scenario: Any) -> str:
 
 
 def active_faults(session: Any) -> str:
-    deck = getattr(session, "sim_deck", None)
-    faults = getattr(deck, "faults", None)
-    if faults is None:
+    """The line of faults active now on the simulated deck (the station's training controls)."""
+    active = session.active_faults()
+    if active is None:
         return "faults: -"
-    t = getattr(faults, "t_s", 0.0)
-    active = [f"{f.kind.value}@{f.target}" for f in faults.all() if f.active_at(t)]
     return ("active faults: " + ", ".join(active)) if active else "active faults: none"
 
 

@@ -1,34 +1,33 @@
-"""`station` command line: one module per sub-command, imported lazily.
+"""`station` command line: one module per sub-command.
 
 Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 Errors that carry an operator-facing message (``UserFacingError`` protocol: any exception with a
 ``user_message`` attribute, or a ``ValueError`` subclass from our packages) are printed without a
 traceback and give exit status 2.
+
+`station console` is the console's own command (tui.__main__): the installed `station` program
+(tiltdeck.launcher, outside the station package) registers it through ``main(argv, extra)``; the station
+never imports the console.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
-from collections.abc import Sequence
-
-# name -> module; keep this the single list of sub-commands.
-COMMANDS: dict[str, str] = {
-    "solve": "station.cli.solve",
-    "cg": "station.cli.cg",
-    "replay": "station.cli.replay",
-    "catalog": "station.cli.catalog",
-    "devices": "station.cli.devices",
-    "sim-deck": "station.cli.sim_deck",
-    "inspect": "station.cli.inspect",
-    "review": "station.cli.review",
-    "verify-log": "station.cli.verify_log",
-    "console": "station.cli.console",
-    "supervisor": "station.cli.supervisor",
-}
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 EXIT_USER_ERROR = 2
+
+
+class Command(Protocol):
+    """A sub-command: a module (or object) with these three."""
+
+    HELP: str
+
+    def add_arguments(self, p: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
 
 
 class UsageError(ValueError):
@@ -39,25 +38,43 @@ class UsageError(ValueError):
         self.user_message = message
 
 
-def _load(name: str):  # type: ignore[no-untyped-def]
-    try:
-        return importlib.import_module(COMMANDS[name])
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("station.cli."):
-            return None
-        raise
+def commands() -> dict[str, Any]:
+    """Name -> command module: the single list of the station's sub-commands."""
+    from station.cli import (
+        catalog,
+        cg,
+        devices,
+        inspect,
+        replay,
+        review,
+        sim_deck,
+        solve,
+        supervisor,
+        verify_log,
+    )
+
+    return {
+        "solve": solve,
+        "cg": cg,
+        "replay": replay,
+        "catalog": catalog,
+        "devices": devices,
+        "sim-deck": sim_deck,
+        "inspect": inspect,
+        "review": review,
+        "verify-log": verify_log,
+        "supervisor": supervisor,
+    }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(extra: Mapping[str, Command] | None = None) -> argparse.ArgumentParser:
+    """The parser of the station's commands plus ``extra`` ones (name -> command)."""
     parser = argparse.ArgumentParser(
         prog="station",
         description="Tilt-deck station controller: rollover-threshold screening of heavy trucks.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        module = _load(name)
-        if module is None:
-            continue
+    for name, module in {**commands(), **(extra or {})}.items():
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_module=module)
@@ -71,8 +88,9 @@ def _is_user_error(exc: BaseException) -> bool:
     return isinstance(exc, (ValueError, OSError)) and mod in {"model", "station", "drivers", "sim", "tui"}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: Sequence[str] | None = None, extra: Mapping[str, Command] | None = None) -> int:
+    """Run one command; ``extra``: commands of other packages (the console), registered by the launcher."""
+    parser = build_parser(extra)
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
