@@ -125,6 +125,9 @@ class AnalysisUnavailable(StationError):  # noqa: N818
     """model.analysis is not part of this build."""
 
 
+DEVICE_ERROR_EVENT_S = 1.0  # data s: a device's errors (that leave it healthy) are logged at most this often
+
+
 def _analyse(recording: Recording) -> Any:
     """The one call into the analysis (model.analysis.analyse)."""
     try:
@@ -407,10 +410,18 @@ class Inspection:
         health = self.port.health()
         self.monitor.check_watchdogs(self.daq.latest(), health)
         seen = self.__dict__.setdefault("_health_seen", {})
+        counted = self.__dict__.setdefault("_errors_seen", {})  # name -> (errors logged, data time logged)
+        now = self.clock()
         for name, h in health.items():
             if seen.get(name, True) != h.ok:
                 self._event("device", f"{name}: {h.message or 'not healthy'}" if not h.ok else f"{name}: healthy again")
             seen[name] = h.ok
+            # a device error that leaves the device healthy (an angle jump, a CRC error) is logged too, at most
+            # once a second per device, with how many came since the last event
+            n0, t0 = counted.setdefault(name, (h.errors, -math.inf))
+            if h.errors > n0 and h.ok and now - t0 >= DEVICE_ERROR_EVENT_S:
+                self._event("device", f"{name}: {h.errors - n0} new error(s): {h.message or 'see the device screen'}")
+                counted[name] = (h.errors, now)
 
     @property
     def started_up(self) -> bool:
@@ -816,6 +827,10 @@ class Inspection:
         a = g.attempts[-1]
         trip = self.fault.cause.value if self.fault is not None and "trip" in self._tilt_t else None
         a.update(t_end_s=t_end, ended_by=f"trip: {trip}" if trip else "completed", used=used, reason=reason)
+        self._log_attempts(g)
+
+    def _log_attempts(self, g: _Group) -> None:
+        """Put the group's tilt attempts on the record (which one the verdict used, and why not the others)."""
         store = getattr(self.log_store, "tilt_attempts", None)
         if store is not None and g.log_id is not None:
             try:
@@ -931,12 +946,7 @@ class Inspection:
             reason = "the vehicle moved on the scale after it (creep): repeat the tilt with the brakes held"
             if g.attempts:
                 g.attempts[-1].update(used=False, reason=reason)
-                store = getattr(self.log_store, "tilt_attempts", None)
-                if store is not None and g.log_id is not None:
-                    try:
-                        store(g.log_id, [dict(x) for x in g.attempts])
-                    except StationError as exc:
-                        self._event("info", f"log: {exc.user_message}")
+                self._log_attempts(g)
             self._event("info", f"{GROUP_LABELS[g.name]} tilt not kept: {reason}")
 
     def _creep_trip(self) -> bool:
