@@ -312,7 +312,6 @@ def build_hardware(
                 ChannelMap(lc.high_front, lc.high_rear, lc.low_front, lc.low_rear),
                 full_scale_n=lc.full_scale_n,
                 time_scale=scale,
-                min_host_timeout_s=SIM_HOST_FLOOR_S if deck is not None else 0.0,
             )
         safe_stop: SafeStopOutput = SimSafeStopOutput(deck) if deck is not None else NoSafeStopOutput()
         hw = DeckHardware(

@@ -107,7 +107,7 @@ def test_crash_recovery_seals_the_open_inspection(db: Path, capsys) -> None:
         assert d.summary.outcome == "ABORTED" and "restart" in (d.summary.outcome_reason or "")
         assert any(e.kind == "recovery" for e in d.events) and d.tickets
     code, out = _verify(capsys, db)
-    assert code == 0 and "ABORTED 1" in out
+    assert code == 0 and "ABORTED 1" in out, out
 
 
 def test_an_aborted_record_prints_on_request_as_the_original(repo: LogRepository, tmp_path: Path) -> None:
@@ -353,4 +353,4 @@ def test_a_sim_inspection_aborted_mid_way_is_sealed(tmp_path: Path, capsys) -> N
         d = ses.repo.get_inspection(iid)
         assert d.summary.outcome == "ABORTED" and "driver left" in (d.summary.outcome_reason or "")
     code, out = _verify(capsys, db)
-    assert code == 0 and "ABORTED 1" in out
+    assert code == 0 and "ABORTED 1" in out, out

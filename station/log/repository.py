@@ -776,7 +776,9 @@ class LogRepository:
 
         if inspection_id is None:
             return self._append(work)
-        with self.sessions.begin() as s:
+        # under the seal lock: the "not sealed yet" check and the insert must not straddle a seal (pysqlite begins
+        # the transaction only at the INSERT, so the check alone would race an inspection being sealed)
+        with self._seal_lock, self.sessions.begin() as s:
             return make(s).id
 
     def add_result(
