@@ -129,12 +129,7 @@ def test_batch_equals_exact_on_draws_around_the_separation_corner(draw: Vehicle)
     """Draws like the replay's Monte Carlo (every input +/-4%): most paths turn the separation corner, some end at
     a wheel lift that is itself a corner. Every one has a lift, and the batch (which turns the corners itself)
     equals the single-vehicle continuation."""
-    vs = _draws_around(draw, 40, 0.04, seed=3)
-    batch = first_lift_many(vs)
-    assert batch.converged.all()
-    for k, v in enumerate(vs):
-        lift = solve_exact(v).first_wheel_lift
-        assert lift is not None, k
-        assert abs(batch.ay_g[k] - lift.ay_g) < 1e-4, (k, batch.ay_g[k], lift.ay_g)
-        assert batch.axle[k] == lift.axle, k
-        assert math.isfinite(batch.trailer_roll_rad[k])
+    from tests.test_rollover import assert_batch_equals_exact
+
+    batch = assert_batch_equals_exact(_draws_around(draw, 40, 0.04, seed=3))
+    assert all(math.isfinite(r) for r in batch.trailer_roll_rad)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -414,7 +415,12 @@ def test_batch_equals_the_exact_solver_on_random_vehicles_including_folds() -> N
     """Issue 9 asks for 1,000 vehicles; the exact side costs ~30-100 ms a vehicle in pure Python, so the test takes
     80 (20 from each base, both fold regressions among them) to stay within seconds. docs/validation.md reports
     the 1,000-vehicle run."""
-    vs = random_vehicles(80, seed=9)
+    assert_batch_equals_exact(random_vehicles(80, seed=9))
+
+
+def assert_batch_equals_exact(vs: list[Vehicle]) -> Any:
+    """Every vehicle lifts, and the batch gives the exact continuation's first lift (ay within 1e-4 g, same axle);
+    returns the batch result."""
     batch = first_lift_many(vs)
     assert batch.converged.all()
     for k, v in enumerate(vs):
@@ -422,3 +428,4 @@ def test_batch_equals_the_exact_solver_on_random_vehicles_including_folds() -> N
         assert lift is not None, k
         assert abs(batch.ay_g[k] - lift.ay_g) < 1e-4, (k, batch.ay_g[k], lift.ay_g)
         assert batch.axle[k] == lift.axle, k
+    return batch
