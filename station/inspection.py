@@ -126,6 +126,7 @@ class AnalysisUnavailable(StationError):  # noqa: N818
 
 
 DEVICE_ERROR_EVENT_S = 1.0  # data s: a device's errors (that leave it healthy) are logged at most this often
+STARTUP_GRACE_S = 0.5  # data s after the first watchdog tick in which a device that is not up yet is not an event
 
 
 def _analyse(recording: Recording) -> Any:
@@ -412,7 +413,10 @@ class Inspection:
         seen = self.__dict__.setdefault("_health_seen", {})
         counted = self.__dict__.setdefault("_errors_seen", {})  # name -> (errors logged, data time logged)
         now = self.clock()
+        opened = self.__dict__.setdefault("_ticking_since", now)
         for name, h in health.items():
+            if name not in seen and not h.ok and now - opened < STARTUP_GRACE_S:
+                continue  # not up yet: its first heartbeat may still be on the way (no event for that)
             if seen.get(name, True) != h.ok:
                 self._event("device", f"{name}: {h.message or 'not healthy'}" if not h.ok else f"{name}: healthy again")
             seen[name] = h.ok
