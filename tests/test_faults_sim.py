@@ -205,8 +205,9 @@ def test_a_mute_drive_that_keeps_moving_is_stopped(station: Station) -> None:
     assert trip is not None and trip.cause.value == "drive heartbeat lost", trip
     assert "safe stop" in trip.detail and "NMT stop" in trip.detail, trip.detail
     wait(st.drive_stopped, "the mute drive to stop")
-    # it stays stopped: nothing the mute drive does moves the deck any more
-    top = st.max_angle_rad
+    # it stays stopped: nothing the mute drive does moves the deck any more (the jack is at rest: where it stands
+    # now is the top; the watcher thread samples in host time and may have missed the last steps)
+    top = max(st.max_angle_rad, st.deck.world.deck_angle_rad)
     st.deck.wait_data_time(2.0, timeout_wall_s=WAIT_S)
     assert st.drive_stopped() and st.deck.world.deck_angle_rad <= top + 1e-9
     assert st.max_angle_rad < HARD_MAX_ANGLE_RAD
