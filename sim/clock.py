@@ -125,10 +125,9 @@ class SimClock:
 
     gated = True  # the deck waits for the station: timekeeping threads should sleep on this clock (inspection)
 
-    def __init__(self, world_time: Callable[[], float], time_scale: float, *, virtual: bool = False) -> None:
+    def __init__(self, world_time: Callable[[], float], time_scale: float) -> None:
         self._world_time = world_time
         self.time_scale = time_scale
-        self.virtual = virtual
         self.died_wall_s: float | None = None  # host time the physics died: data time then runs on with the wall
         self.running = False  # the physics thread is stepping (sleeps wait for it)
         self._lock = threading.Lock()
@@ -136,7 +135,6 @@ class SimClock:
         self._waiters: dict[int, _Waiter] = {}
         self._consumers: dict[str, _Consumer] = {}
         self._holds = 0
-        self.gate_waits = 0  # passes the gate held back (for the benchmark)
 
     # ---- time -------------------------------------------------------------------------------------------------
     def now_s(self) -> float:
@@ -257,7 +255,6 @@ class SimClock:
 
     def wait_for_station(self, timeout_wall_s: float = 0.002) -> None:
         """The gate is closed: wait until a consumer, a sleeper or a hold changes something (or a moment)."""
-        self.gate_waits += 1
         self._poked.wait(timeout_wall_s)
         self._poked.clear()
 

@@ -108,7 +108,7 @@ class SimDeck:
             vehicle=vehicle,
             pad_load_model=pad_load_model,
         )
-        self.clock = SimClock(lambda: self.world.t_s, cfg.time_scale, virtual=cfg.virtual_time)
+        self.clock = SimClock(lambda: self.world.t_s, cfg.time_scale)
         self.can_channel = f"simdeck-{uuid.uuid4().hex[:10]}"
         self.serial_url: str | None = None
         self._bus: can.BusABC | None = None
