@@ -26,8 +26,10 @@ lint: venv
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
+# the tests run in TEST_WORKERS processes (pytest-xdist; 0 = in this process); an idle worker steals queued tests
+TEST_WORKERS ?= 2
 test: lint
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal
 
 bench: venv
 	$(PY) -m bench

@@ -102,7 +102,7 @@ class SimCanDevice:
             self._send(0x700 + self.node_id, bytes([int(nmt._state)]))
             self._next_heartbeat_s += self.heartbeat_s
             if self._next_heartbeat_s <= t_s:
-                self._next_heartbeat_s = t_s + self.heartbeat_s
+                self._next_heartbeat_s = next_on_grid(t_s, self.heartbeat_s)
         if nmt._state == 5:
             self.tick_operational(t_s)
 
@@ -114,6 +114,12 @@ class SimCanDevice:
             if self._silent:
                 self._set_silent(False)
             del self.network[self.node_id]
+
+
+def next_on_grid(t_s: float, period_s: float) -> float:
+    """The first multiple of ``period_s`` after ``t_s`` (s): a device that fell behind (or just started) sends in
+    the same phase of data time whenever it started, so the same run sends the same frames at the same times."""
+    return (math.floor(t_s / period_s + 1e-9) + 1) * period_s
 
 
 class SimJackDrive(SimCanDevice):
@@ -302,7 +308,7 @@ class SimJackDrive(SimCanDevice):
             self._send_status()
             self._next_pdo_s += self.period_s
             if self._next_pdo_s <= t_s:
-                self._next_pdo_s = t_s + self.period_s
+                self._next_pdo_s = next_on_grid(t_s, self.period_s)
 
 
 class SimInclinometer(SimCanDevice):
@@ -322,7 +328,10 @@ class SimInclinometer(SimCanDevice):
         super().__init__(network, node_id, str(EDS_DIR / "inclinometer.eds"), faults)
         self.input_rad = 0.0  # the sensor element's angle (the world sets it: true angle, lag, mounting offset)
         self.noise_deg = noise_deg
-        self.rng = random.Random(seed)
+        self.seed = seed
+        self._t_s = 0.0  # data time of the last tick (s)
+        self._noise_k: int | None = None
+        self._noise = 0.0
         self.offset = 0  # 0x6013, units 0.001 deg
         self.diff_offset = 0  # 0x6014
         self.operating = 0x02  # 0x6011: bit 1 scaling (offsets applied)
@@ -335,8 +344,17 @@ class SimInclinometer(SimCanDevice):
         self.node.add_read_callback(self._on_read)
 
     def _element_raw(self) -> int:
-        deg = math.degrees(self.input_rad) + self.rng.gauss(0.0, self.noise_deg)
+        deg = math.degrees(self.input_rad) + self._noise_deg()
         return round(deg / 0.001)
+
+    def _noise_deg(self) -> float:
+        """The element's noise in the current output period (deg): a function of the seed and the period's
+        number in data time, so it does not depend on how many reads came before (SDO reads, a late start)."""
+        k = math.floor(self._t_s / self.period_s + 1e-9)
+        if k != self._noise_k:
+            self._noise_k = k
+            self._noise = random.Random(self.seed * 1_000_003 + k).gauss(0.0, self.noise_deg)
+        return self._noise
 
     def output_raw(self) -> int:
         raw = self._element_raw()
@@ -373,6 +391,7 @@ class SimInclinometer(SimCanDevice):
 
     def tick(self, t_s: float) -> None:
         with self.lock:
+            self._t_s = t_s
             super().tick(t_s)
 
     def tick_operational(self, t_s: float) -> None:
@@ -383,4 +402,4 @@ class SimInclinometer(SimCanDevice):
             self._send(0x180 + self.node_id, _INCL_TPDO1.pack(raw, self.counter, 0))
             self._next_pdo_s += self.period_s
             if self._next_pdo_s <= t_s:
-                self._next_pdo_s = t_s + self.period_s
+                self._next_pdo_s = next_on_grid(t_s, self.period_s)

@@ -245,6 +245,17 @@ class SimClock:
                 limit = now_s
             return limit
 
+    def wait_consumed(self, names: tuple[str, ...]) -> None:
+        """Hold the physics until the consumers ``names`` have consumed everything (or are absent): the station
+        then handles what one device sent before it receives the next device's data (a fixed order)."""
+        while self.running and self.died_wall_s is None:
+            wall = time.monotonic()
+            with self._lock:
+                busy = any(c.blocking(wall) for n, c in self._consumers.items() if n in names)
+            if not busy:
+                return
+            self.wait_for_station()
+
     def advanced(self) -> None:
         """The physics stepped: wake the sleepers that are due (only those)."""
         now = self._world_time()

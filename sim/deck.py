@@ -32,7 +32,10 @@ from sim.world import InclinometerMount, PadLoadModel, PadTare, Truth, World
 logger = logging.getLogger(__name__)
 
 PAD_ORDER = ("high_front", "high_rear", "low_front", "low_rear")
-VIRTUAL_QUANTUM_S = 0.002  # data time stepped between two looks at the virtual clock's gate
+# virtual time: one physics step between two looks at the gate, so every frame a step sends is handled at that
+# step's data time (the same stamps however busy the host)
+VIRTUAL_QUANTUM_S = 0.001
+STATION_CAN = "the station's CAN receive"
 
 
 @dataclass(frozen=True)
@@ -167,7 +170,7 @@ class SimDeck:
         it has handled every frame."""
         bus = network.bus
         if isinstance(bus, GatedVirtualBus):
-            self._count_handled(network, bus, "the station's CAN receive")
+            self._count_handled(network, bus, STATION_CAN)
 
     def attach_serial_reader(self, consumed_bytes: Callable[[], int]) -> None:
         """The station's load-cell reader, on a port it has just opened: virtual time waits until it consumed
@@ -187,7 +190,7 @@ class SimDeck:
 
     def detach_station(self) -> None:
         """The station closed its side: stop waiting for it."""
-        self.clock.unwatch("the station's CAN receive")
+        self.clock.unwatch(STATION_CAN)
         self.clock.unwatch("the station's load-cell reader")
 
     def _make_strip(self) -> Any:
@@ -376,6 +379,10 @@ class SimDeck:
                 if n:
                     self._apply_loadcell_faults()
                     if self.indicator is not None:
+                        if not paced and self.indicator.due(self.world.t_s):
+                            # the angle and drive frames of this step first: a load frame always meets the
+                            # deck state of its own step at the station
+                            clock.wait_consumed((STATION_CAN,))
                         self.indicator.emit(self.world.t_s)
                     clock.advanced()
                 elif self.indicator is not None:

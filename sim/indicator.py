@@ -311,6 +311,10 @@ class SimIndicator:
             self._silent = False
 
     # --- stepping -------------------------------------------------------------------------
+    def due(self, t_s: float) -> bool:
+        """A frame is due at data time ``t_s`` (s)."""
+        return self._next_t <= t_s + 1e-9
+
     def emit(self, t_s: float) -> int:
         """Answer pending commands, then write every frame due up to data time `t_s` (s). Returns frames produced."""
         with self._lock:

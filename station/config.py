@@ -161,6 +161,13 @@ class LogConfig:
     url: str = "sqlite:///station-log.sqlite"
 
 
+@dataclass(frozen=True)
+class FleetConfig:
+    # the office database the console uploads to in the background (docs/fleet.md); "": no upload
+    office_url: str = ""
+    interval_s: float = 30.0  # s between upload rounds (sooner while records are pending and the office answers)
+
+
 DEFAULT_THRESHOLDS: dict[str, Threshold] = {
     "general": Threshold(0.35, "NZ Heavy Vehicle Static Roll Threshold (VDAM Rule); Australian PBS standard"),
     "dangerous_goods": Threshold(0.40, "NZ VDAM Rule, dangerous goods tankers; Australian PBS"),
@@ -185,6 +192,7 @@ class StationConfig:
     log: LogConfig
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     model: ModelSettings = field(default_factory=ModelSettings)
+    fleet: FleetConfig = field(default_factory=FleetConfig)
     source: str = "<defaults>"
 
 
@@ -283,7 +291,10 @@ def _validate(c: StationConfig) -> None:
     _check(c.loadcells.full_scale_n > 0, s, "[loadcells] full_scale_n", "must be > 0")
     d = c.deck
     _check(
-        0 < d.max_angle_deg <= HARD_MAX_ANGLE_DEG, s, "[deck] max_angle_deg", f"= {d.max_angle_deg} must be in (0, 7.5]"
+        0 < d.max_angle_deg <= HARD_MAX_ANGLE_DEG,
+        s,
+        "[deck] max_angle_deg",
+        f"= {d.max_angle_deg} must be in (0, {HARD_MAX_ANGLE_DEG}]",
     )
     _check(d.lever_arm_m > 0, s, "[deck] lever_arm_m", "must be > 0")
     _check(d.jack_base_y_m < 0, s, "[deck] jack_base_y_m", "must be < 0 (the jack base is below the pivot)")
@@ -308,6 +319,7 @@ def _validate(c: StationConfig) -> None:
     _check(0.5 <= c.verdict.confidence < 1.0, s, "[verdict] confidence", "must be in [0.5, 1)")
     _check(c.calibration.interval_days > 0, s, "[calibration] interval_days", "must be > 0 days")
     _check(c.calibration.overdue in ("warn", "refuse"), s, "[calibration] overdue", "must be 'warn' or 'refuse'")
+    _check(c.fleet.interval_s > 0, s, "[fleet] interval_s", "must be > 0 s")
     _check(c.model.conventions in CONVENTIONS, s, "[model] conventions", f"must be one of {sorted(CONVENTIONS)}")
 
 
@@ -329,7 +341,7 @@ def _thresholds(data: Any, src: str) -> dict[str, Threshold]:
 
 
 SECTIONS = ("station", "hardware", "drive", "inclinometer", "strip", "loadcells", "deck", "tilt", "safety",
-            "thresholds", "verdict", "ticket", "log", "calibration", "model")  # fmt: skip
+            "thresholds", "verdict", "ticket", "log", "calibration", "model", "fleet")  # fmt: skip
 
 
 def station_config_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> StationConfig:
@@ -353,6 +365,7 @@ def station_config_from_mapping(data: Mapping[str, Any], source: str = "<mapping
         log=_section(LogConfig, data.get("log"), "log", source),
         calibration=_section(CalibrationConfig, data.get("calibration"), "calibration", source),
         model=_section(ModelSettings, data.get("model"), "model", source),
+        fleet=_section(FleetConfig, data.get("fleet"), "fleet", source),
         source=source,
     )
     _validate(cfg)

@@ -209,7 +209,8 @@ class StampedSample:
 
 class RawSink(Protocol):
     """Where raw samples go first (the log writer): must not block (it queues and batches). A sink that raises
-    cannot take samples: the Daq puts the reason into DeckState.log_error (a safety trip) and stops writing."""
+    cannot take samples: the Daq puts the reason into DeckState.log_error (a safety trip) and stops writing until
+    ``Daq.log_recovered()`` (the sink was reopened)."""
 
     def write(self, sample: StampedSample) -> None: ...
 
@@ -222,6 +223,7 @@ class DaqCounters:
     samples: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STREAMS, 0))
     sink_errors: int = 0
     listener_errors: int = 0
+    log_recoveries: int = 0
 
 
 class Daq:
@@ -279,6 +281,16 @@ class Daq:
     def log_error(self) -> str:
         """Why the raw-sample log failed ("" while it takes samples)."""
         return self.latest().log_error
+
+    def log_recovered(self) -> str:
+        """The sink takes samples again (it was reopened): writing resumes with the next sample. Returns the
+        failure that is cleared ("" if there was none)."""
+        with self._lock:
+            was = self._state.log_error
+            if was:
+                self._state = replace(self._state, log_error="")
+                self.counters.log_recoveries += 1
+        return was
 
     def sink_not_ready(self) -> str | None:
         """Why the sink could not take a tilt's samples now (its own ``not_ready()`` check: write access, free

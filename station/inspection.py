@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from datetime import UTC, datetime
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from .daq import Daq, DeckState, RawSink, StampedSample
 from .errors import InputError, SafetyTrip, SequenceError, StationError
 from .ports import DeckPort, DeviceHealth, DriveState, PadLoads
 from .safety import (
+    CREEP_REF_S,
     HARD_MAX_ANGLE_RAD,
     STANDSTILL_DRIFT_FRACTION,
     MotionDebounce,
@@ -43,6 +44,9 @@ from .safety import (
     is_standstill,
 )
 from .sequencer import INSTRUCTIONS, OPERATOR_EVENTS, Event, Sequencer, State, TransitionRecord
+
+if TYPE_CHECKING:
+    from .log.pending import PendingEvent
 
 log = logging.getLogger(__name__)
 
@@ -333,7 +337,9 @@ class Inspection:
         self.log_store = log_store
         self.analyse_fn = analyse
         self.ticket_writer = ticket_writer
-        self.daq = Daq(port, sink, time_scale=self.config.time_scale)
+        # a simulated deck's gated clock is data time from 0: the station's time is the deck's (no start-up epoch)
+        gated = getattr(getattr(port, "timebase", None), "gated", False)
+        self.daq = Daq(port, sink, time_scale=self.config.time_scale, epoch_host_s=0.0 if gated else None)
         self.monitor = SafetyMonitor(port, self.config.safety, on_trip=self._on_trip, clock=clock)
         self.daq.add_listener(self.monitor.on_sample, first=True)
         self._motion = MotionDebounce(self.config.safety.standstill_release_s)  # standstill hysteresis
@@ -372,6 +378,7 @@ class Inspection:
         self.abort_reason: str | None = None
         self.fault: Trip | None = None
         self.summary: dict[str, Any] = {}
+        self._log_lost = ""  # why the raw-sample log lost samples of this inspection: it never gets a verdict
 
     def open(self, watchdog_hz: float = 20.0) -> None:
         """Start acquisition and (if ``watchdog_hz`` > 0) the watchdog ticker thread."""
@@ -526,7 +533,50 @@ class Inspection:
             ) from None
         self._event("info", f"drive fault reset done ({emcy}): acknowledge the trip (F9)")
 
+    def recover_log(self) -> str | None:
+        """Reopen a raw-sample log that failed, once the database is writable again: the events it could not take
+        go in first (original times), inspections that ended meanwhile are closed (sealed, no verdict), the writer
+        is reopened and an event says the log recovered. The inspection under way when it failed never gets a
+        verdict. Returns why the log cannot be reopened yet (None: it takes samples, or it had not failed)."""
+        failed = self.daq.log_error
+        if not failed:
+            return None
+        reopen = getattr(self.daq.sink, "reopen", None)
+        if reopen is None:
+            return f"the raw-sample log failed ({failed}) and cannot be reopened here: restart the station"
+        why: str | None = reopen()  # not under the lock: the acquisition thread must never wait for the database
+        store = self.log_store
+        if why is None and store is not None:
+            try:
+                why = store.write_pending() if hasattr(store, "write_pending") else None
+                active = self.inspection_id if self.seq.state not in (State.IDLE, State.DONE, State.ABORTED) else None
+                if why is None and hasattr(store, "close_left_open"):
+                    closed = store.close_left_open(active)
+                    if closed:
+                        self._event("log", f"closed after the log recovered (no verdict): inspection(s) {closed}")
+            except Exception as exc:  # noqa: BLE001 - still failing: the trip stays, the reason is shown
+                why = f"the log still cannot be written: {str(exc).splitlines()[0]}"
+        if why is not None:
+            return why
+        with self._lock:
+            if self.inspection_id is not None and self.seq.state not in (State.IDLE, State.DONE, State.ABORTED):
+                self._log_lost = failed
+            self.daq.log_recovered()
+            lost = f"; inspection {self.inspection_id} lost samples and gets no verdict" if self._log_lost else ""
+            self._event("log", f"the raw-sample log recovered after it failed ({failed}){lost}")
+        return None
+
     def acknowledge_fault(self) -> None:
+        """Clear the latched trip once its cause is gone; a failed log is reopened first (``recover_log``)."""
+        if self.daq.log_error:  # outside the lock: the check waits for a database another program holds
+            why = self.recover_log()
+            if why is not None:
+                self._event("info", f"the log is not reopened yet: {why}")
+                raise SafetyTrip(
+                    f"cannot acknowledge: the log cannot take samples yet: {why}",
+                    self.monitor.latched,
+                    "free disk space or release the database, then acknowledge again",
+                )
         with self._lock:
             trip = self.monitor.acknowledge(self.daq.latest())
             self._event("operator", f"fault acknowledged: {trip.cause.value}")
@@ -574,6 +624,7 @@ class Inspection:
             summary = self.summary = self.result_summary()
             rec = self.recording()
         if self.ticket_writer is not None:
+            self._flush_samples()  # every raw sample in the log before the ticket seals it
             try:
                 self.ticket_path = self.ticket_writer(rec, self.result, summary)
             except StationError as exc:
@@ -677,6 +728,11 @@ class Inspection:
         fit = self._fit_reason()
         if fit:
             reasons.append(fit)
+        if self._log_lost:
+            reasons.append(
+                f"this inspection lost samples when the log failed ({self._log_lost}): it gets no verdict; abort it"
+                " and start a new one"
+            )
         reasons += self._interlocks(s)
         bad = self._window_fault_reason()  # the tilt starts with a weighing (its zero-tilt reference)
         if bad:
@@ -758,6 +814,7 @@ class Inspection:
             )
 
     def action_lower(self, cause: str) -> None:
+        self.monitor.holding(False)
         self.port.enable_drive()
         self.port.lower(self.config.lower_rate_rad_s)
         self._tilt_t.setdefault("lower", self._latest().t_s)
@@ -766,8 +823,10 @@ class Inspection:
         self.port.hold()
         self.port.disable_drive()
 
-    def _zero_loads(self) -> tuple[float, float, float, float]:
-        rows = self.daq.load_window(self.config.safety.standstill_window_s)
+    def _zero_loads(self, window_s: float | None = None) -> tuple[float, float, float, float]:
+        """Means of the last ``window_s`` (default: the standstill window) of loads: high, low, total (N), front
+        share."""
+        rows = self.daq.load_window(self.config.safety.standstill_window_s if window_s is None else window_s)
         m = rows[:, 1:5].mean(axis=0) if len(rows) else np.zeros(4)
         high = float(m[0] + m[1])
         low = float(m[2] + m[3])
@@ -794,7 +853,9 @@ class Inspection:
         g = self.group
         assert g is not None
         self.action_weigh(cause)
-        _, _, total, front = self._zero_loads()
+        # the creep references: where the vehicle stands now (the last CREEP_REF_S of the window; the whole
+        # window's mean still holds the tail of its arrival: 0.0016 of front share, 13 mm, in scenario test1)
+        _, _, total, front = self._zero_loads(CREEP_REF_S)
         g.tilt = None
         g.ended_by = None
         self.monitor.arm_tilt(total, front)
@@ -805,6 +866,7 @@ class Inspection:
 
     def action_hold(self, cause: str) -> None:
         self.port.hold()
+        self.monitor.holding(True)
         self._tilt_t["hold"] = self._latest().t_s
 
     def action_finish_tilt(self, cause: str) -> None:
@@ -1054,8 +1116,21 @@ class Inspection:
     def action_close(self, cause: str) -> None:
         self._finish_record("done", self.summary)
 
+    def _flush_samples(self) -> None:
+        """Wait until the raw samples queued so far are in the log (a seal must not be followed by more)."""
+        flush = getattr(self.daq.sink, "flush", None)
+        if flush is None or self.daq.log_error:
+            return
+        try:
+            flush()
+        except StationError as exc:  # the writer failed meanwhile: the Daq trips on the next sample
+            log.error("raw samples not flushed before the seal: %s", exc.user_message)
+
     def _finish_record(self, outcome: str, summary: Mapping[str, Any]) -> None:
         if self.log_store is not None and self.inspection_id is not None:
+            if hasattr(self.daq.sink, "context"):  # a closed record takes no more samples: none after its seal
+                self.daq.sink.context = None  # type: ignore[union-attr]
+            self._flush_samples()
             try:
                 rec = self.recording() if any(g.zero_high_n is not None for g in self._groups) else None
                 self.log_store.close(self.inspection_id, rec, {"outcome": outcome, **summary})
@@ -1070,6 +1145,8 @@ class Inspection:
         reasons = []
         if self.daq.log_error:  # raw samples are stored before computing: a verdict the log cannot show is none
             reasons.append(f"the raw-sample log failed: {self.daq.log_error}")
+        elif self._log_lost:
+            reasons.append(f"the raw-sample log lost samples of this inspection when it failed: {self._log_lost}")
         for g in self._groups:
             if g.skipped_reason:
                 reasons.append(f"{GROUP_LABELS[g.name]} not measured: {g.skipped_reason}")
@@ -1445,6 +1522,25 @@ class LogSampleSink:
         engine = getattr(self.writer, "engine", None)
         return None if engine is None else log_not_ready(engine)
 
+    def flush(self) -> None:
+        """Block until every sample put so far is committed (LogError if the writer failed)."""
+        self.writer.flush()
+
+    def reopen(self) -> str | None:
+        """Reopen a failed writer once its database is writable again (room for a tilt, the write lock free);
+        why not (plain words), or None when it takes samples again."""
+        from .log_guard import log_not_writable
+
+        engine = getattr(self.writer, "engine", None)
+        why = None if engine is None else log_not_writable(engine)
+        if why is not None:
+            return why
+        try:
+            self.writer.reopen()
+        except StationError as exc:
+            return exc.user_message
+        return None
+
     def write(self, sample: StampedSample) -> None:
         from .log.writer import Sample
         from .ports import AngleSample, LoadSample
@@ -1506,8 +1602,13 @@ class RepositoryLog:
         # location, time zone, calibration: what the ticket carries beyond the inspection (tui.session sets it)
         self.ticket_extras: Callable[[], Mapping[str, Any]] | None = None
         # events are written by a thread of their own: a transition on the acquisition thread never waits for
-        # the database
-        self._events: queue.Queue[tuple[int, float, str, str] | None] = queue.Queue()
+        # the database; one the log cannot take is kept (memory and a fallback file) and written late
+        from .log.pending import PendingEvents, fallback_path
+
+        url = getattr(getattr(repo, "engine", None), "url", None)
+        sqlite = url is not None and url.get_backend_name() == "sqlite"
+        self.pending = PendingEvents(fallback_path(url.database) if url is not None and sqlite else None)
+        self._events: queue.Queue[PendingEvent | None] = queue.Queue()
         self._worker = threading.Thread(target=self._write_events, name="event-log", daemon=True)
         self._worker.start()
 
@@ -1517,11 +1618,25 @@ class RepositoryLog:
             try:
                 if item is None:
                     return
-                self._event_now_retrying(*item)
+                still = self.write_pending() if len(self.pending) else None
+                if still is not None:  # the log still fails: this one waits behind the kept ones
+                    self.pending.keep(item, still)
+                    continue
+                try:
+                    self._event_now_retrying(item)
+                except Exception as exc:
+                    if not _log_write_error(exc):
+                        raise
+                    self.pending.keep(item, str(getattr(exc, "orig", None) or exc).splitlines()[0])
             except Exception:  # noqa: BLE001 - an event that cannot be logged must not stop the others
                 log.exception("event not logged")
             finally:
                 self._events.task_done()
+
+    def write_pending(self) -> str | None:
+        """Write the events kept while the log could not take them, in order, with their original times (into
+        their inspection while it is open, at station level once it is sealed); why not, or None when done."""
+        return self.pending.write(lambda ev: self._event_now(ev, late=True), _log_write_error)
 
     def flush(self) -> None:
         """Wait until every queued event is written."""
@@ -1530,16 +1645,32 @@ class RepositoryLog:
     def stop(self) -> None:
         self._events.put(None)
         self._worker.join(5.0)
+        if len(self.pending) and self.write_pending() is not None:
+            where = "in " + str(self.pending.path) if not self.pending.file_failed else "in memory only: lost"
+            log.error("%d event(s) the log could not take are %s", len(self.pending), where)
 
     def recover_open(self) -> list[int]:
         """Close inspections left open by a crash as ABORTED and seal them, with a record of what was measured
-        (their raw samples stay); returns their ids."""
+        (their raw samples stay); returns their ids. Events a previous run kept in the fallback file go in first."""
         from . import ticket as tk
 
+        why = self.write_pending() if len(self.pending) else None
+        if why is not None:
+            log.error("events kept from a previous run still cannot be logged: %s", why)
         ids = list(self.repo.open_inspections())
         for i in ids:
             self.repo.add_event(i, "recovery", "station restarted with this inspection open", severity="warning")
             tk.close_with_record(self.repo, i, "ABORTED", "the station stopped during the inspection (restart)")
+        return ids
+
+    def close_left_open(self, keep: int | None) -> list[int]:
+        """After the log recovered: close as ABORTED (sealed, with a record) the inspections that ended while it
+        could not be written and so stayed open, all but ``keep`` (the one still under way); their ids."""
+        from . import ticket as tk
+
+        ids = [i for i in self.repo.open_inspections() if i != keep]
+        for i in ids:
+            tk.close_with_record(self.repo, i, "ABORTED", "it ended while the log could not be written (no verdict)")
         return ids
 
     def begin(self, meta: Mapping[str, Any]) -> int:
@@ -1559,9 +1690,11 @@ class RepositoryLog:
         return iid
 
     def event(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
-        self._events.put((inspection_id, t_s, kind, text))
+        from .log.pending import PendingEvent
 
-    def _event_now_retrying(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
+        self._events.put(PendingEvent(inspection_id, t_s, kind, text, datetime.now(UTC)))
+
+    def _event_now_retrying(self, ev: PendingEvent) -> None:
         """A database another process holds locked is retried for a bounded time (``event_lock_retry_s``: the
         events have a thread of their own, they may wait longer than the samples)."""
         from .log.writer import LOCK_RETRY_PAUSE_S, is_locked
@@ -1569,20 +1702,29 @@ class RepositoryLog:
         give_up = time.monotonic() + self.event_lock_retry_s
         while True:
             try:
-                self._event_now(inspection_id, t_s, kind, text)
+                self._event_now(ev)
                 return
             except Exception as exc:  # noqa: BLE001 - only a lock is worth waiting for
                 if not is_locked(str(exc)) or time.monotonic() >= give_up:
                     raise
                 time.sleep(LOCK_RETRY_PAUSE_S)
 
-    def _event_now(self, inspection_id: int, t_s: float, kind: str, text: str) -> None:
-        sev = "warning" if kind == "trip" else "info"
+    def _event_now(self, ev: PendingEvent, late: bool = False) -> None:
+        sev = "warning" if ev.kind == "trip" else "info"
+        text = ev.text + (f" [logged late: the log could not take it at {ev.at:%H:%M:%S} UTC]" if late else "")
         try:
-            self.repo.add_event(inspection_id, kind, text, t_s=t_s, severity=sev)
+            self.repo.add_event(ev.inspection_id, ev.kind, text, t_s=ev.t_s, at=ev.at, severity=sev)
         except StationError:  # sealed already: the event stays at station level
+            if ev.inspection_id is None:
+                raise
             self.repo.add_event(
-                None, kind, f"inspection {inspection_id}: {text}", t_s=t_s, severity=sev, station_id=self.station_id
+                None,
+                ev.kind,
+                f"inspection {ev.inspection_id}: {text}",
+                t_s=ev.t_s,
+                at=ev.at,
+                severity=sev,
+                station_id=self.station_id,
             )
 
     def group(self, inspection_id: int, name: str) -> int:
@@ -1637,6 +1779,16 @@ class RepositoryLog:
         if not outcome.ok:
             raise InputError(f"ticket not printed: {outcome.message}")
         return next((p for p in outcome.paths if p.endswith(".txt")), outcome.paths[0] if outcome.paths else None)
+
+
+def _log_write_error(exc: BaseException) -> bool:
+    """The database refused a write (locked beyond the bound, full, read only, an I/O error): an event it refuses
+    is kept and written once the log takes writes again."""
+    import sqlite3
+
+    from sqlalchemy.exc import DBAPIError
+
+    return isinstance(exc, (DBAPIError, sqlite3.Error, OSError))
 
 
 def _local_time(zone: str) -> datetime:
@@ -1729,18 +1881,25 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any], extras: Mappin
 
 
 # --- the automatic run (station inspect --auto, the simulated deck) -------------------------------
-def wait_for(pred: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.005) -> None:
-    """Poll ``pred`` (host time); StationError naming ``what`` on timeout."""
+def wait_for(
+    pred: Callable[[], bool],
+    timeout_s: float,
+    what: str,
+    poll_s: float = 0.005,
+    sleep: Callable[[float], None] = time.sleep,
+) -> None:
+    """Poll ``pred`` every ``poll_s`` of ``sleep``'s time; StationError naming ``what`` after ``timeout_s`` of
+    host time."""
     end = time.monotonic() + timeout_s
     while not pred():
         if time.monotonic() > end:
             raise StationError(
                 f"timed out waiting for {what}", "the simulated deck may be overloaded: try a lower --time-scale"
             )
-        time.sleep(poll_s)
+        sleep(poll_s)
 
 
-def _retry(action: Callable[[], None], timeout_s: float) -> None:
+def _retry(action: Callable[[], None], timeout_s: float, sleep: Callable[[float], None] = time.sleep) -> None:
     """An automatic operator: try again while the step refuses (standstill flickers as a vehicle settles)."""
     end = time.monotonic() + timeout_s
     while True:
@@ -1750,7 +1909,11 @@ def _retry(action: Callable[[], None], timeout_s: float) -> None:
         except SequenceError:
             if time.monotonic() > end:
                 raise
-            time.sleep(0.02)
+            sleep(0.02)
+
+
+AUTO_POLL_S = 0.01  # s of data time between two looks of the automatic operator at the station
+AUTO_START_S = 3.0  # s of data time at which the automatic operator starts (start-up is over well before)
 
 
 def run_auto(
@@ -1769,11 +1932,47 @@ def run_auto(
 
     A safety trip during a tilt is acknowledged once the deck is safe; a group whose tilt it ended is kept
     when the guard ended it near lift, otherwise the group is skipped with the trip as the reason.
+
+    On a simulated deck's gated clock the operator keeps time on it: it looks at the station every
+    ``AUTO_POLL_S`` of data time and the deck waits for each look, so every action happens at the same data
+    time however busy the host (with the deck's seed, the same recording).
     """
-    wait_for(lambda: insp.started_up and insp.state in (State.IDLE, State.RECOVERY), step_timeout_s, "the deck")
+    timebase = getattr(insp.port, "timebase", None)
+    if timebase is None or not getattr(timebase, "gated", False):
+        _run_auto(insp, mover, entries, vehicle_id, vehicle_class, operator, step_timeout_s, repeat_tilts)
+    else:
+        with timekeeping(timebase):
+            while timebase.now_s() < AUTO_START_S - 1e-9:  # the same start in data time, however long start-up took
+                timebase.sleep_s(AUTO_START_S - timebase.now_s())
+            sleep = timebase.sleep_s
+            _run_auto(insp, mover, entries, vehicle_id, vehicle_class, operator, step_timeout_s, repeat_tilts, sleep)
+    # off the clock: the analysis takes host seconds, and the deck need not wait for it (nothing is measured now)
+    insp.submit_entries(entries)
+    return insp.result_summary()
+
+
+def _run_auto(
+    insp: Inspection,
+    mover: Any,
+    entries: OperatorEntries,
+    vehicle_id: str,
+    vehicle_class: str,
+    operator: str,
+    step_timeout_s: float,
+    repeat_tilts: Mapping[str, int] | None,
+    sleep: Callable[[float], None] = time.sleep,
+) -> None:
+    def wait(pred: Callable[[], bool], what: str) -> None:
+        wait_for(pred, step_timeout_s, what, AUTO_POLL_S, sleep)
+
+    def retry(action: Callable[[], None]) -> None:
+        _retry(action, step_timeout_s, sleep)
+
+    ready = (State.IDLE, State.RECOVERY, State.DONE, State.ABORTED)  # a station may have inspected before
+    wait(lambda: insp.started_up and insp.state in ready, "the deck")
     if insp.state is State.RECOVERY:
         insp.confirm_lowering()
-        wait_for(lambda: insp.state is State.IDLE, step_timeout_s, "the deck to lower at start-up")
+        wait(lambda: insp.state is State.IDLE, "the deck to lower at start-up")
     insp.start(vehicle_id, vehicle_class, operator)
     n = len(mover.groups())
     for i in range(len(insp._groups)):
@@ -1783,43 +1982,37 @@ def run_auto(
             insp.skip_group(f"the vehicle has no {GROUP_LABELS[g.name]}")
             continue
         mover.drive_to_group(i)
-        wait_for(mover.arrived, step_timeout_s, f"the vehicle to stop with the {GROUP_LABELS[g.name]} on the scale")
-        wait_for(lambda: insp.state is State.READY, step_timeout_s, f"the {GROUP_LABELS[g.name]} at standstill")
+        wait(mover.arrived, f"the vehicle to stop with the {GROUP_LABELS[g.name]} on the scale")
+        wait(lambda: insp.state is State.READY, f"the {GROUP_LABELS[g.name]} at standstill")
         fit = insp._fit_reason()
         if fit:
             insp.skip_group(fit)
             continue
         if g.name in TILT_GROUPS:
-            wait_for(
-                lambda: insp.guard_tilt_allowed() is None or insp.state is not State.READY,
-                step_timeout_s,
-                "the tilt interlocks",
-            )
-            _retry(insp.tilt, step_timeout_s)
-            wait_for(lambda: insp.state in (State.TILTED, State.TRIPPED), step_timeout_s, "the tilt")
+            wait(lambda: insp.guard_tilt_allowed() is None or insp.state is not State.READY, "the tilt interlocks")
+            retry(insp.tilt)
+            wait(lambda: insp.state in (State.TILTED, State.TRIPPED), "the tilt")
             if insp.state is State.TRIPPED:
                 trip = insp.monitor.latched
                 reason = trip.message() if trip else "safety trip"
                 if trip is not None and trip.reaction is Reaction.LOWER:
-                    wait_for(lambda: "level_stop" in insp._tilt_t, step_timeout_s, "the deck to lower after the trip")
+                    wait(lambda: "level_stop" in insp._tilt_t, "the deck to lower after the trip")
                 insp.acknowledge_fault()
                 if insp.state is State.RECOVERY:
                     insp.confirm_lowering()
-                wait_for(lambda: insp.state is State.READY, step_timeout_s, "standstill after the trip")
+                wait(lambda: insp.state is State.READY, "standstill after the trip")
                 if g.tilt is None:
                     insp.skip_group(f"tilt stopped by the safety monitor: {reason}")
                     continue
             for _ in range((repeat_tilts or {}).get(g.name, 0)):
                 if insp.state is not State.TILTED:
                     break
-                _retry(insp.repeat_tilt, step_timeout_s)
-                wait_for(lambda: insp.state in (State.TILTED, State.TRIPPED), step_timeout_s, "the repeated tilt")
+                retry(insp.repeat_tilt)
+                wait(lambda: insp.state in (State.TILTED, State.TRIPPED), "the repeated tilt")
         else:
             try:
-                _retry(insp.weigh, step_timeout_s)
+                retry(insp.weigh)
             except SequenceError as exc:  # e.g. a channel that never reads clean: the group is not assessed
                 insp.skip_group(f"not weighed: {exc.user_message}")
                 continue
         insp.next_group()
-    insp.submit_entries(entries)
-    return insp.result_summary()

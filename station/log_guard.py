@@ -1,5 +1,6 @@
 """Can the raw-sample log take a tilt? Write access and room, checked before a tilt starts (station.safety's
-interlocks): a log that fails in mid-tilt is a trip, one that is known to be short is a refused tilt."""
+interlocks): a log that fails in mid-tilt is a trip, one that is known to be short is a refused tilt; a failed log
+is reopened once ``log_not_writable`` finds it writable again."""
 
 from __future__ import annotations
 
@@ -37,4 +38,20 @@ def log_not_ready(engine: Any, need_bytes: int = TILT_LOG_BYTES) -> str | None:
     room = (most - count + spare) * size
     if room < need_bytes:
         return f"the log is nearly at its size limit ({room / 1e6:.1f} MB left, a tilt needs {need_bytes / 1e6:.0f} MB)"
+    return None
+
+
+def log_not_writable(engine: Any, need_bytes: int = TILT_LOG_BYTES) -> str | None:
+    """``log_not_ready`` and, on SQLite, whether the write lock can be taken now (another process holding the
+    database waits out the connection's busy timeout): the check before a failed log is reopened."""
+    why = log_not_ready(engine, need_bytes)
+    if why is not None or engine.url.get_backend_name() != "sqlite":
+        return why
+    try:
+        with engine.connect() as conn:
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+            conn.exec_driver_sql("ROLLBACK")
+    except Exception as exc:  # noqa: BLE001 - any failure to take the lock is the reason
+        text = str(getattr(exc, "orig", None) or exc).splitlines()[0]
+        return f"the log cannot be written yet ({text}): release the database (another program holds it)"
     return None

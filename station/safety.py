@@ -21,12 +21,13 @@ import numpy as np
 
 from model.units import DEG
 
+from .config import HARD_MAX_ANGLE_DEG
 from .daq import DeckState, StampedSample
 from .ports import DeckPort, DeviceHealth, DriveState
 
 log = logging.getLogger(__name__)
 
-HARD_MAX_ANGLE_RAD = 7.5 * DEG  # the station never tilts beyond this, whatever the config says
+HARD_MAX_ANGLE_RAD = HARD_MAX_ANGLE_DEG * DEG  # the station never tilts beyond this, whatever the config says
 
 
 class TripCause(enum.Enum):
@@ -80,6 +81,16 @@ SNAP_LIFT_SHARE_FACTOR = 2.0
 # (the window's spread) ends the standstill all the same, after 40 mm with the default 0.01 front share.
 STANDSTILL_DRIFT_FRACTION = 0.5
 
+# Creep at a constant deck angle (the hold; the deck level): the tilt's load transfer moves the
+# longitudinal centroid only through a difference between the sides' centroids, and at a constant angle the transfer
+# does not change (level again, it is back to where it started, give or take the suspension's hysteresis): there the
+# creep thresholds are this fraction of the ones that must allow for the whole tilt (0.0015 front share: 12 mm on
+# the 8 m cell spacing), on a moving mean of CREEP_MEAN_N samples. docs/hardware.md, "Creep: what each phase detects".
+STILL_CREEP_FRACTION = 0.15
+CREEP_MEAN_N = 10  # load samples (0.1 s) in the moving mean of the constant-angle creep checks
+STILL_REF_N = 25  # load samples (0.25 s) averaged for a hold's own reference, once the deck has stopped
+CREEP_REF_S = 0.25  # the tilt's creep references: the load means of this last part of the standstill window (s)
+
 # Causes after which the drive cannot be trusted to receive a quick stop: every other channel is used too.
 SAFE_STOP_ON = frozenset({TripCause.HEARTBEAT_DRIVE})
 
@@ -98,8 +109,8 @@ ADVICE: dict[TripCause, str] = {
     TripCause.DRIVE_FAULT: "remove the cause, reset the drive (console F11 or at the cabinet), then acknowledge",
     TripCause.SENSOR_FAULT: "the deck is lowering; check the load cells, then acknowledge",
     TripCause.LOG_FAILURE: (
-        "the deck is lowering and no verdict is given: free disk space or release the database, then restart"
-        " the station"
+        "the deck is lowering and this inspection gets no verdict: free disk space or release the database, then"
+        " acknowledge (the station reopens the log)"
     ),
 }
 
@@ -157,7 +168,8 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         if not 0 < self.max_angle_rad <= HARD_MAX_ANGLE_RAD + 1e-12:
             raise ValueError(
-                f"safety max angle {self.max_angle_rad / DEG:.2f} deg is outside (0, 7.5] deg; fix the station config"
+                f"safety max angle {self.max_angle_rad / DEG:.2f} deg is outside (0, {HARD_MAX_ANGLE_DEG}] deg;"
+                " fix the station config"
             )
         if not 0 < self.min_high_share < 0.5:
             raise ValueError(f"min_high_share must be in (0, 0.5), got {self.min_high_share}")
@@ -479,6 +491,15 @@ class _TiltWatch:
     resid: deque[float] = field(default_factory=lambda: deque(maxlen=SHIFT_HOLD - 1))  # their offsets off the trend
     prev_angle: tuple[int | None, float, float] | None = None  # (counter, station time s, angle rad)
     after: bool = False  # the tilt is over (deck level again): only the vehicle's standstill is watched
+    # the last CREEP_MEAN_N (cos-corrected total N, front share) for the constant-angle creep checks
+    mean: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=CREEP_MEAN_N))
+    still: bool = False  # the deck holds its angle
+    still_n: int = 0  # samples in the hold's reference so far
+    still_sum: tuple[float, float] = (0.0, 0.0)
+
+    def hold(self, on: bool) -> None:
+        self.still, self.still_n, self.still_sum = on, 0, (0.0, 0.0)
+        self.mean.clear()  # the hold's reference starts with samples taken at its angle
 
 
 def _median(xs: list[float]) -> float:
@@ -554,11 +575,21 @@ class SafetyMonitor:
 
     def tilt_done(self) -> None:
         """The deck is level again after a tilt: from now on only the creep guard runs (against the same
-        references) until ``disarm_tilt`` (the operator moves on), so a creep that began while the deck was off
-        level and was still below the guard at level is caught, and the tilt it spoilt is not kept."""
+        references, and on its moving mean within STILL_CREEP_FRACTION of them) until ``disarm_tilt`` (the
+        operator moves on), so a creep that began while the deck was off level and was still below the guard at
+        level is caught, and the tilt it spoilt is not kept."""
         with self._lock:
             if self._tilt is not None:
                 self._tilt.after = True
+                self._tilt.hold(False)
+
+    def holding(self, on: bool = True) -> None:
+        """The deck holds at a constant angle (on) or moves again (off): while it holds, the creep guard also
+        compares the moving mean with the loads of the hold's first STILL_REF_N samples, within
+        STILL_CREEP_FRACTION of the thresholds."""
+        with self._lock:
+            if self._tilt is not None:
+                self._tilt.hold(on)
 
     def disarm_tilt(self) -> None:
         with self._lock:
@@ -663,6 +694,10 @@ class SafetyMonitor:
         w = self._tilt
         if w is None:
             return None
+        if sample.stream == "loads":
+            trip = self._creep_still(state, w)
+            if trip is not None:
+                return trip
         if w.after:
             return self._creep_after(state, w) if sample.stream == "loads" else None
         for g in TILT_STATE_GUARDS:
@@ -684,6 +719,33 @@ class SafetyMonitor:
         if math.isfinite(state.angle_rad) and math.isfinite(share):
             return self._share_guards(w, state.angle_rad, share, t)
         return None
+
+    def _creep_still(self, state: DeckState, w: _TiltWatch) -> Trip | None:
+        """The constant-angle creep checks on the moving mean of the scale total (cos-corrected) and the front
+        share: with the deck level (the ramp's first and last level_tol_rad, and after the tilt) against the
+        tilt's references, in the hold against the hold's own."""
+        ld, a = state.loads, state.angle_rad
+        if not (math.isfinite(a) and math.isfinite(ld.front_share)):
+            return None
+        w.mean.append((ld.total_n / math.cos(a), ld.front_share))
+        level = is_level(a, self.cfg.level_tol_rad)
+        if len(w.mean) < CREEP_MEAN_N or not (level or w.still):
+            return None
+        total = sum(m[0] for m in w.mean) / CREEP_MEAN_N
+        front = sum(m[1] for m in w.mean) / CREEP_MEAN_N
+        if level:  # at the start of the ramp, at its end, and after the tilt: against where the vehicle stood
+            ref = (w.ref_total_n, w.ref_front_share)
+            where = "after the tilt, the deck level: the tilt is not kept" if w.after else "with the deck level"
+        else:
+            if w.still_n < STILL_REF_N:  # the hold's own reference: the first samples once the deck stopped
+                w.still_n += 1
+                w.still_sum = (w.still_sum[0] + total, w.still_sum[1] + front)
+                return None
+            ref, where = (w.still_sum[0] / w.still_n, w.still_sum[1] / w.still_n), "while the deck held its angle"
+        trip = guard_creep(ref[0], ref[1], total, front, 0.0, self.cfg, STILL_CREEP_FRACTION)
+        if trip is None:
+            return None
+        return Trip(trip.cause, f"{trip.detail} (0.1 s mean) {where}", state.t_s)
 
     def _creep_after(self, state: DeckState, w: _TiltWatch) -> Trip | None:
         ld = state.loads

@@ -122,6 +122,7 @@ class Station:
     mover: Any = None  # station.deck_port.SimVehicleMover
     training: TrainingControls | None = None
     scenario: Any = None  # the training scenario (its entries and truth)
+    sync: Any = None  # station.fleet.background.BackgroundSync: the upload to the office, None without one
 
     @property
     def is_sim(self) -> bool:
@@ -141,6 +142,7 @@ def open_station(
     inspection_config: Any = None,
     analyse: Callable[[Any], Any] | None = None,
     deck_angle_rad: float = 0.0,
+    office: str | None = None,
 ) -> Iterator[Station]:
     """The station for ``config``, devices open and acquisition running; closed in reverse order on exit.
 
@@ -153,7 +155,8 @@ def open_station(
     ``inspection_config_from(config)`` (tests use a quicker tilt); ``analyse`` replaces the in-process analysis
     (the console runs it in a process of its own). ``deck_angle_rad``: the simulated deck starts tilted at this
     angle, as a crash of the station left it (the screw jacks hold the deck where they stopped): the inspection
-    then starts in recovery. Errors carry a user_message.
+    then starts in recovery. ``office``: the office database to upload to in the background (default ``[fleet]
+    office_url``; "" or none: no upload). Errors carry a user_message.
     """
     from station.calibration import CalibrationService
     from station.deck_port import HardwareDeckPort, SimVehicleMover
@@ -242,8 +245,34 @@ def open_station(
                     strip_x_m=d.strip_x_m,
                 )
             training = TrainingControls(deck, mover, the_scenario)
+        sync = None
+        office_url = office if office is not None else cfg.fleet.office_url
+        if office_url:
+            from station.fleet.background import BackgroundSync
+            from station.fleet.sync import Syncer
+            from station.log.db import resolve_url
+
+            # after the log is open and upgraded; a bad URL is refused here, before the first round
+            syncer = Syncer(resolve_url(log_url(cfg, db)), office_url, cfg.station.id)
+            sync = BackgroundSync(syncer, cfg.fleet.interval_s)
+            closing(sync)
+            sync.start()
         yield Station(
-            cfg, repo, writer, store, hw, port, insp, calibration, tdir, recovered, deck, mover, training, the_scenario
+            cfg,
+            repo,
+            writer,
+            store,
+            hw,
+            port,
+            insp,
+            calibration,
+            tdir,
+            recovered,
+            deck,
+            mover,
+            training,
+            the_scenario,
+            sync=sync,
         )
 
 

@@ -398,9 +398,16 @@ def test_review_with_a_huge_id_is_a_usage_error(tmp_path: Path, capsys: Any) -> 
 
 
 def test_a_database_url_without_its_driver_is_a_message(capsys: Any) -> None:
-    assert main(["review", "list", "--db", "postgresql://user:secret@localhost/log"]) == 2
+    # (postgresql:// has its driver now, psycopg, for the office: a server that is not there is the next test)
+    assert main(["review", "list", "--db", "mysql://user:secret@localhost/log"]) == 2
     err = capsys.readouterr().err
-    assert "driver for postgresql:// is not installed" in err and "secret" not in err
+    assert "driver for mysql:// is not installed" in err and "secret" not in err
+
+
+def test_a_database_server_that_does_not_answer_is_a_message_without_the_password(capsys: Any) -> None:
+    assert main(["review", "list", "--db", "postgresql://user:secret@127.0.0.1:9/log"]) == 2
+    err = capsys.readouterr().err
+    assert "is not a readable database" in err and "secret" not in err and "Traceback" not in err
 
 
 def test_an_unwritable_ticket_dir_is_refused_before_the_inspection(tmp_path: Path, capsys: Any) -> None:

@@ -108,6 +108,52 @@ def test_a_failed_batch_is_reported_not_swallowed(repo: LogRepository, ids: tupl
     w.close()  # idempotent
 
 
+def test_a_failed_writer_is_reopened_and_writes_again(repo: LogRepository, ids: tuple[int, int]) -> None:
+    """A failed batch stays lost; after reopen() the writer takes samples again, on a new thread."""
+    iid, gid = ids
+    w = SampleWriter(repo.engine, batch_size=10)
+    assert not w.reopen()  # nothing to reopen
+    w.put(_sample(iid, 9999, 0))
+    with pytest.raises(LogError):
+        w.flush()
+    assert w.reopen() and w.error is None and w.reopened == 1
+    for i in range(1, 26):
+        w.put(_sample(iid, gid, i))
+    w.flush()
+    w.close()
+    assert [s for s, _ in _rows(repo)] == list(range(1, 26))
+    with pytest.raises(LogError, match="closed"):
+        w.put(_sample(iid, gid, 99))
+
+
+def test_kept_events_survive_in_the_fallback_file_and_go_in_with_their_time(tmp_path: Path) -> None:
+    """PendingEvents: kept in memory and in the file; a new instance (the next start) loads them, a cut line is
+    skipped; written in order with their original time, then the file is removed."""
+    from datetime import UTC, datetime
+
+    from station.log.pending import PendingEvent, PendingEvents, fallback_path
+
+    path = fallback_path(str(tmp_path / "log.db"))
+    assert path is not None and fallback_path(":memory:") is None
+    p = PendingEvents(path)
+    at = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    p.keep(PendingEvent(7, 1.5, "trip", "the log cannot take samples", at), "database or disk is full")
+    p.keep(PendingEvent(None, None, "info", "second", at), "database or disk is full")
+    with path.open("a") as f:
+        f.write('{"inspection_id": 7, "kind": "tr')  # a line a full disk cut short
+    assert path.stat().st_mode & 0o007 == 0  # owner and group only
+    again = PendingEvents(path)
+    assert [e.text for e in again.events()] == ["the log cannot take samples", "second"]
+    got: list[PendingEvent] = []
+
+    def refuse(ev: PendingEvent) -> None:
+        raise OSError("disk full")
+
+    assert again.write(refuse, lambda exc: isinstance(exc, OSError)) == "disk full" and len(again) == 2
+    assert again.write(got.append, lambda exc: False) is None
+    assert got[0].at == at and got[0].t_s == 1.5 and got[0].inspection_id == 7 and not path.exists()
+
+
 def test_put_after_close_is_refused(repo: LogRepository, ids: tuple[int, int]) -> None:
     w = SampleWriter(repo.engine)
     w.close()

@@ -19,7 +19,7 @@ from station.log.repository import LogRepository
 def test_scripts_are_found_beside_the_package_without_an_ini_file() -> None:
     assert (MIGRATIONS_DIR / "env.py").is_file()
     assert (MIGRATIONS_DIR / "versions" / "0001_initial.py").is_file()
-    assert head() == "0004"
+    assert head() == "0005"
 
 
 def test_an_empty_database_upgrades_to_a_schema_equal_to_the_models(tmp_path: Path) -> None:

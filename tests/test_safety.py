@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -675,20 +676,21 @@ def test_one_odd_frame_is_not_a_cargo_shift_and_a_snap_near_lift_ends_as_a_lift(
 
 
 def test_creep_after_the_tilt_is_caught_and_the_tilt_not_kept() -> None:
-    """A creep that begins as the deck lowers the last part of the way is below the guard when the deck is level:
-    the creep guard watches on in TILTED, trips, and the tilt it spoilt is not kept (with the reason); the next
-    group's drive-off is not a creep (the watch ends when the operator moves on)."""
+    """A creep that begins as the deck lowers the last part of the way is below the guard when the deck is level
+    (8 mm: below the level check's 12 mm too): the creep guard watches on in TILTED, trips, and the tilt it spoilt
+    is not kept (with the reason); the next group's drive-off is not a creep (the watch ends when the operator moves
+    on). (32 mm there trips with the deck level: test_creep_phases.py, and the test below.)"""
     deck = FakeDeck(seed=23)
     insp = make_inspection(deck)
     try:
         _to_state(deck, insp, "lowering")
         deck.step_until(lambda: deck.angle < 0.3 * DEG)
-        deck.front_shift = 0.004  # below the 0.01 guard
+        deck.front_shift = 0.001  # below the 0.01 guard and the 0.0015 of the level check
         deck.step_until(lambda: insp.state is State.TILTED)
         assert insp.monitor.latched is None
         assert insp.recording().group("tractor_rear").tilt is not None  # type: ignore[union-attr]
         for k in range(1, 20):  # the vehicle keeps rolling
-            deck.front_shift = 0.004 + 0.001 * k
+            deck.front_shift = 0.001 + 0.001 * k
             deck.step(10)
         trip = insp.monitor.latched
         assert trip is not None and trip.cause is TripCause.CREEP and "after the tilt" in trip.detail
@@ -708,3 +710,71 @@ def test_creep_after_the_tilt_is_caught_and_the_tilt_not_kept() -> None:
         assert insp.monitor.latched is None
     finally:
         insp.close()
+
+
+# --- creep at a constant angle (the hold, the deck level): the moving-mean check within STILL_CREEP_FRACTION ------
+class _StopPort:
+    """A DeckPort stand-in that records the monitor's commands."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def stop_now(self) -> None:
+        self.calls.append("stop")
+
+    def lower(self, rate: float) -> None:
+        self.calls.append("lower")
+
+    def hold(self) -> None:
+        self.calls.append("hold")
+
+    def disable_drive(self) -> None:
+        self.calls.append("disable")
+
+
+def _feed(monitor: Any, angle_rad: float, fronts: np.ndarray, total_n: float = 100_000.0) -> None:
+    from station.daq import StampedSample
+
+    for k, f in enumerate(fronts):
+        ld = PadLoads(0.3 * total_n * f, 0.3 * total_n * (1 - f), 0.7 * total_n * f, 0.7 * total_n * (1 - f))
+        ld = PadLoads(
+            *(x * math.cos(angle_rad) for x in (ld.high_front_n, ld.high_rear_n, ld.low_front_n, ld.low_rear_n))
+        )
+        t = k * 0.01
+        st = DeckState(
+            t_s=t,
+            angle_rad=angle_rad,
+            angle_t_s=t,
+            jack_angle_rad=angle_rad,
+            drive_t_s=t,
+            loads=ld,
+            loads_t_s=t,
+            drive_state=DriveState.ENABLED,
+        )
+        monitor.on_sample(StampedSample(t, "loads", LoadSample(k, t, ld)), st)
+        if monitor.latched is not None:
+            return
+
+
+@pytest.mark.parametrize(("where", "angle_deg"), [("hold", 4.0), ("level", 0.05)])
+def test_creep_at_a_constant_angle_trips_on_the_moving_mean_not_on_noise(where: str, angle_deg: float) -> None:
+    """Front-share noise of 0.0003 (three times the simulated cells') never trips; a drift of 12 mm (0.0015 of
+    share on 8 m) from the hold's own reference, or from the tilt's reference with the deck level, trips, far below
+    the tilt's 0.01."""
+    from station.safety import STILL_CREEP_FRACTION, STILL_REF_N, SafetyMonitor
+
+    rng = np.random.default_rng(3)
+    step = STILL_CREEP_FRACTION * CFG.creep_front_share
+    for drift, trips in ((0.0, False), (1.3 * step, True)):
+        m = SafetyMonitor(_StopPort(), CFG)  # type: ignore[arg-type]
+        m.arm_tilt(100_000.0, 0.5)
+        if where == "hold":
+            m.holding(True)
+        noise = rng.normal(0.0, 0.0003, 600)
+        ramp = np.where(np.arange(600) > STILL_REF_N + 40, np.linspace(0, drift, 600), 0.0)
+        _feed(m, angle_deg * DEG, 0.5 + noise + ramp)
+        trip = m.latched
+        assert (trip is not None) == trips, (drift, trip)
+        if trip is not None:
+            assert trip.cause is TripCause.CREEP and ("held its angle" if where == "hold" else "level") in trip.detail
+            assert m.port.calls[:2] == ["stop", "lower"]  # type: ignore[attr-defined]

@@ -114,3 +114,37 @@ def test_a_starved_station_sees_no_late_frame_and_no_silent_device() -> None:
         assert hw.drive.state != "FAULT"  # the drive's watch on the station's heartbeat never fired
     finally:
         hw.close()
+
+
+def _tilt_columns(rec: object) -> dict[str, list[tuple[float, ...]]]:
+    out: dict[str, list[tuple[float, ...]]] = {}
+    for g in rec.groups:  # type: ignore[attr-defined]
+        t = g.tilt
+        if t is not None:
+            cols = (t.t_s, t.theta_deg, t.high_front_n, t.high_rear_n, t.low_front_n, t.low_rear_n)
+            out[g.name] = [tuple(float(v) for v in c) for c in cols]
+    return out
+
+
+# Not yet exact on a busy host: the deck's command thread releases the clock's hold when it takes a command, and
+# sends its frames (the drive's enable sequence waits for each statusword in host time) at whatever data time the
+# host lets it, so a tilt's start can move by one sample. Quiet runs and two runs side by side have matched.
+@pytest.mark.xfail(reason="the command thread's frames are host-timed (station/deck_port.py)", strict=False)
+@pytest.mark.timeout(900)
+def test_the_same_scenario_gives_the_same_recording_bit_for_bit_on_a_busy_host(tmp_path: object) -> None:
+    """Issue 12: given a scenario and its seed, a virtual-time run records the same samples, bit for bit, however
+    the host schedules the threads (in the suite the other test worker keeps the host busy)."""
+    from station.cli.inspect import SimSession
+
+    cfg = load_station_config("config/station.toml")
+    runs = []
+    for n in range(2):
+        with SimSession(cfg, "test2", db=f"{tmp_path}/log{n}.db", ticket_dir=f"{tmp_path}/t{n}") as ses:
+            summary = ses.run(step_timeout_s=600)
+            runs.append((summary["verdict"], _tilt_columns(ses.inspection.recording())))
+    (v0, rec0), (v1, rec1) = runs
+    assert v0 == v1
+    assert set(rec0) == {"tractor_rear", "trailer"} and len(rec0["trailer"][0]) > 1000
+    for name in rec0:
+        for c0, c1 in zip(rec0[name], rec1[name], strict=True):
+            assert c0 == c1, f"{name}: the recordings differ"

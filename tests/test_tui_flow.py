@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from model.recording import OperatorEntries
+from model.units import DEG
 from station.inspection import EntriesRejected
 from tests.test_tui_fakes import RESULT, ScriptedInspection, actions, fake_session, ready_view
 from tests.test_tui_screens import SIZE, on_screen
@@ -226,6 +227,33 @@ async def test_ctrl_q_with_no_inspection_quits_at_once() -> None:
     async with app.run_test(size=SIZE) as pilot:
         await started(pilot)
         await pilot.press("ctrl+q")
+        await settle(pilot, lambda: not app.is_running, 10.0)
+
+
+async def test_ctrl_q_with_the_deck_found_tilted_asks_before_leaving_it_tilted() -> None:
+    """Recovery (the deck found tilted at start-up) with no inspection: a quit would leave the deck tilted, so the
+    operator is asked, told how to lower it, and "no" keeps the console."""
+    tilted = replace(
+        ready_view(),
+        state="recovery",
+        step="Recovery",
+        vehicle_id="",
+        angle_rad=3.4 * DEG,
+        actions=actions({"confirm_lowering": None}),
+    )
+    app = StationConsole(fake_session(tilted), live=False)
+    async with app.run_test(size=SIZE) as pilot:
+        await started(pilot)
+        await pilot.press("ctrl+q")
+        await settle(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        question = text_of(app, "Label")
+        assert "3.4 deg" in question and "F10" in question and "leave it" in question
+        await pilot.press("n")
+        await settle(pilot, lambda: not isinstance(app.screen, ConfirmScreen))
+        assert app.is_running
+        await pilot.press("ctrl+q")
+        await settle(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        await pilot.press("y")
         await settle(pilot, lambda: not app.is_running, 10.0)
 
 

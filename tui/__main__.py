@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", metavar="NAME", help="training scenario on the simulated deck (config/scenarios)")
     p.add_argument("--time-scale", type=float, default=None, metavar="K", help="sim: data time per wall time")
     p.add_argument("--ticket-dir", metavar="DIR", default=None, help="where ticket files go (default [ticket])")
+    p.add_argument(
+        "--office", metavar="URL", default=None, help="upload to this office database (default [fleet] office_url)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
             scenario=args.scenario,
             time_scale=args.time_scale,
             ticket_dir=args.ticket_dir,
+            office=args.office,
         )
     except SessionError as exc:
         print(f"station console: error: {exc.user_message}", file=sys.stderr)

@@ -9,6 +9,7 @@ e-stop runs on its own thread at once, so neither the acquisition nor the screen
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -90,6 +91,7 @@ class ConfirmScreen(ModalScreen[bool]):
 QUIT_SAFE_STATES = ("idle", "done", "aborted")
 # states a quit waits out: the deck is moving (the abort lowers it) or the ticket is being written
 QUIT_WAIT_STATES = ("aborting", "tilting", "holding", "lowering", "recovery lowering", "analysing", "ticket")
+QUIT_LEVEL_RAD = math.radians(0.2)  # a deck further off level than this is asked about before a quit
 QUIT_WAIT_S = 120.0  # wall s: how long a quit waits for a tilted deck to come down before disabling the drive
 
 
@@ -246,6 +248,16 @@ class StationConsole(App[None]):
             self.exit()
             return
         under_way = bool(view.vehicle_id) and view.state not in ("done", "aborted")
+        tilted = abs(view.angle_rad) > QUIT_LEVEL_RAD or view.state == "recovery"
+        if not under_way and view.state not in QUIT_WAIT_STATES and tilted:
+            # no inspection to abort, but the deck is not known level: leaving it so is the operator's call
+            question = (
+                f"The deck stands at {math.degrees(view.angle_rad):.1f} deg ({view.state}). Quit and leave it "
+                f"there, the drive disabled and the brake holding? No: stay, and lower it with "
+                f"{ACTION_KEYS['confirm_lowering'].upper()} (after acknowledging a fault) once the deck is clear."
+            )
+            self.push_screen(ConfirmScreen(question), self._quit_tilted_answered)
+            return
         if not under_way and view.state not in QUIT_WAIT_STATES:
             self.exit()  # no inspection, nothing moving: the session close leaves the drive disabled
             return
@@ -255,6 +267,13 @@ class StationConsole(App[None]):
             "is lowered and left with the drive disabled."
         )
         self.push_screen(ConfirmScreen(question), self._quit_answered)
+
+    def _quit_tilted_answered(self, yes: bool | None) -> None:
+        if not yes:
+            self.set_message("not quitting: lower the deck first (the header says how)")
+            return
+        log.warning("console quit with the deck not level (operator confirmed)")
+        self.exit()
 
     def _quit_answered(self, yes: bool | None) -> None:
         if not yes:
@@ -313,7 +332,8 @@ class StationConsole(App[None]):
             if not screen.is_mounted:  # switched to, not composed yet: the next refresh draws it
                 pass
             elif isinstance(screen, DeckScreen):
-                screen.show(view, self.session.station_name or self.session.station_id, self.message)
+                station = self.session.station_name or self.session.station_id
+                screen.show(view, station, self.message, getattr(self.session, "sync_status", lambda: None)())
             elif isinstance(screen, TrainingScreen):
                 screen.show(view)
             elif isinstance(screen, VehicleScreen):
@@ -561,12 +581,20 @@ def make_app(
     ticket_dir: str | Path | None = None,
     data_dir: str | Path | None = None,
     refresh_hz: float = 15.0,
+    office: str | None = None,
 ) -> StationConsole:
     """Build the station session (devices open) and the console over it; the console closes it on exit."""
 
     def build(name: str | None) -> ConsoleSession:
         return build_session(
-            config, sim=sim, db=db, scenario=name, time_scale=time_scale, ticket_dir=ticket_dir, data_dir=data_dir
+            config,
+            sim=sim,
+            db=db,
+            scenario=name,
+            time_scale=time_scale,
+            ticket_dir=ticket_dir,
+            data_dir=data_dir,
+            office=office,
         )
 
     session = build(scenario)

@@ -5,6 +5,7 @@ Everything here is drawn from one InspectionView per refresh (the app calls ``sh
 
 from __future__ import annotations
 
+from datetime import UTC
 from typing import Any
 
 from textual.app import ComposeResult
@@ -33,6 +34,20 @@ def status_line(view: Any, station: str) -> str:
     if len(station) > 22:  # cut at a word, never inside "(...)"
         station = station[:22].rsplit(" ", 1)[0].split("(")[0].rstrip()
     return f"{station} | {view.step} ({view.state}) | vehicle {vid} {iid}"
+
+
+def _hhmm(t: Any) -> str:
+    return "-" if t is None else t.astimezone(UTC).strftime("%H:%M UTC")
+
+
+def sync_text(sync: Any) -> str:
+    """The upload in a few words (a station.fleet.sync.SyncStatus): records pending, the last success or error."""
+    pending = "? pending" if sync.pending is None else ("all sent" if sync.pending == 0 else f"{sync.pending} pending")
+    if sync.last_attempt_at is None:
+        return f"office: connecting{'' if sync.running else ' (stopped)'}"
+    if sync.last_error:
+        return f"office: {pending}, ERROR {_hhmm(sync.last_attempt_at)} (last ok {_hhmm(sync.last_ok_at)})"
+    return f"office: {pending}, ok {_hhmm(sync.last_ok_at)}"
 
 
 def fault_text(view: Any) -> str:
@@ -90,8 +105,9 @@ class DeckScreen(Screen[None]):
         yield Panel(id="deck-reasons", classes="reasons")
         yield Panel(id="deck-actions", classes="actions")
 
-    def show(self, view: Any, station: str, message: str = "") -> None:
-        """Redraw from ``view`` (an InspectionView); ``message``: the last error or notice for the operator."""
+    def show(self, view: Any, station: str, message: str = "", sync: Any = None) -> None:
+        """Redraw from ``view`` (an InspectionView); ``message``: the last error or notice for the operator;
+        ``sync``: the upload's state (station.fleet.sync.SyncStatus), None without an office."""
         self.query_one("#deck-status", Panel).show(status_line(view, station))
         text = view.instruction if not view.fault else fault_text(view)
         instruction = self.query_one("#deck-instruction", Panel)
@@ -103,12 +119,17 @@ class DeckScreen(Screen[None]):
         strip = render_strip(view.strip_closed, self.strip_switches, 64)
         self.query_one("#deck-strip", Panel).show(strip + "\n" + render_axles(view.axles, 2))
         events = self.query_one("#deck-events", Panel)
+        title = "events" if sync is None else f"events | {sync_text(sync)}"  # the upload: on the events' rule
+        if events.border_title != title:
+            events.border_title = title
         rows = max(1, events.content_region.height or 1)
         events.show(render_events(view.events, rows, max(40, events.content_region.width or 80)))
         reasons = disabled_reasons(view)
         line = message or ("disabled: " + reasons[0] if reasons else "")
         if not line:
             line = device_errors_line(view)
+        if not line and sync is not None and sync.last_error:
+            line = f"office upload: {sync.last_error} (inspections go on; records wait in the outbox)"
         if not line and getattr(getattr(self.app, "session", None), "is_sim", False):
             line = "simulated deck: g next group onto the scale, f forward, s stop; F1 help"
         self.query_one("#deck-reasons", Panel).show(line[:200])

@@ -202,6 +202,7 @@ class ConsoleSession:
     strip_switches: int = 256
     closers: list[Callable[[], None]] = field(default_factory=list)
     training: TrainingControls | None = None
+    sync: Any = None  # the station's background upload (station.fleet.background.BackgroundSync), None: no office
 
     def __post_init__(self) -> None:
         if self.training is None and self.sim_deck is not None:
@@ -212,6 +213,17 @@ class ConsoleSession:
     @property
     def is_sim(self) -> bool:
         return self.sim_deck is not None
+
+    def sync_status(self) -> Any:
+        """The upload's state (station.fleet.sync.SyncStatus: pending, last ok, last error), None without an office;
+        no I/O, safe at the refresh rate."""
+        if self.sync is None:
+            return None
+        try:
+            return self.sync.status()
+        except Exception:  # noqa: BLE001 - the upload's state is never worth a console error
+            log.exception("the upload's state is unavailable")
+            return None
 
     def result_dict(self) -> dict[str, Any] | None:
         """The analysis result as AnalysisResult.to_dict() (None before the analysis ran)."""
@@ -279,13 +291,15 @@ def build_session(
     analyse: Callable[[Any], Any] | None = None,
     analysis_options: Any = None,
     virtual_time: bool | None = None,
+    office: str | None = None,
 ) -> ConsoleSession:
     """Build the station for the console through station.session.open_station (devices open, acquisition
     running). Raises SessionError.
 
     The analysis runs in its own process (``AnalysisProcess``, with ``analysis_options``: a
     model.analysis.AnalysisOptions, None for the defaults) unless ``analyse`` is given (tests). ``virtual_time``:
-    the simulated deck's clock (see station.session.open_station; None: its default)."""
+    the simulated deck's clock (see station.session.open_station; None: its default). ``office``: the office
+    database to upload to in the background (default: the config's ``[fleet] office_url``)."""
     from station.config import load_station_config
     from station.session import open_station
     from station.supervisor import station_data_dir
@@ -311,6 +325,7 @@ def build_session(
                 virtual_time=virtual_time,
                 ticket_dir=ticket_dir,
                 analyse=analyse,
+                office=office,
             )
         )
         return ConsoleSession(
@@ -330,6 +345,7 @@ def build_session(
             strip_switches=cfg.strip.switches,
             closers=[stack.close],
             training=st.training,
+            sync=st.sync,
         )
     except BaseException as exc:
         stack.close()

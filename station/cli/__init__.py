@@ -45,11 +45,13 @@ def commands() -> dict[str, Any]:
         cg,
         devices,
         inspect,
+        office,
         replay,
         review,
         sim_deck,
         solve,
         supervisor,
+        sync,
         verify_log,
     )
 
@@ -64,6 +66,8 @@ def commands() -> dict[str, Any]:
         "review": review,
         "verify-log": verify_log,
         "supervisor": supervisor,
+        "sync": sync,
+        "office": office,
     }
 
 

@@ -1,4 +1,5 @@
-"""`station supervisor set-pin | status`: the supervisor PIN that unlocks the console's Calibration screen.
+"""`station supervisor set-pin | status | key`: the supervisor PIN that unlocks the console's Calibration screen,
+and the station's seal key (``key``: made if missing, its public half shown for `station office register`).
 
 ``set-pin`` asks for the new PIN twice (no echo), or reads it from the first line of stdin with ``--pin-stdin``
 (scripts). An existing PIN must be given first (its retry limit applies), unless ``--force`` (a supervisor with a
@@ -26,6 +27,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     for q in (s, st):
         q.add_argument("--config", metavar="FILE", help="station config (default config/station.toml)")
         q.add_argument("--data-dir", metavar="DIR", help="the station's data directory (overrides the config)")
+    k = sub.add_parser("key", help="make the station's seal key if missing; show its public key for the office")
+    k.add_argument(
+        "--db", metavar="PATH", default=None, help="the station log: the key lives beside it (default: $STATION_DB)"
+    )
+    k.add_argument("--station", metavar="ID", default="ST-01", help="the station id to show in the office command")
+
+
+def _key(args: argparse.Namespace) -> int:
+    from station.log import signing
+    from station.log.db import resolve_url, sqlite_path
+
+    path = sqlite_path(resolve_url(args.db))
+    if path is None:
+        raise InputError("the seal key lives beside an SQLite station log", "give the log file with --db PATH")
+    if not path.parent.is_dir():
+        raise InputError(f"folder {path.parent} does not exist", "give the station log's path with --db PATH")
+    existed = (path.parent / signing.KEY_FILE).exists()
+    signer = signing.load_or_create(path.parent)
+    if signer is None:
+        raise InputError("the cryptography package is not installed: seals cannot be signed", "install it")
+    pub = path.parent / signing.PUBLIC_FILE
+    print(f"station seal key {'kept' if existed else 'made'}: {path.parent / signing.KEY_FILE} (owner only)")
+    print(f"public key {signer.public_hex} (key id {signing.key_id(signer.public_hex)}), in {pub}")
+    print(
+        f"register it at the office: station office register --office URL --station {args.station} --public-key {pub}"
+    )
+    return 0
 
 
 def _store(args: argparse.Namespace):  # type: ignore[no-untyped-def]
@@ -40,6 +68,8 @@ def _store(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 def run(args: argparse.Namespace) -> int:
     from station.supervisor import PinError, check_pin_format
 
+    if args.action == "key":
+        return _key(args)
     store = _store(args)
     if args.action == "status":
         if store.is_set:

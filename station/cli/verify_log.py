@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -18,11 +17,11 @@ from typing import Any
 from station.errors import InputError
 from station.log.anchor import AnchorFile
 from station.log.repository import LogRepository
-from station.log.seal import SEAL_PREFIX_LEN, Problem, VerifyReport, outcome_counts_text
+from station.log.seal import TICKET_SEAL_RE, Problem, VerifyReport, outcome_counts_text
 
 HELP = "Verify the station log's seals: reports every broken or altered record; exit status 1 if any."
 
-_TICKET_SEAL = re.compile(rf"sha256 ([0-9a-f]{{{SEAL_PREFIX_LEN}}})(?:  log seal #(\d+))?")
+_TICKET_SEAL = TICKET_SEAL_RE
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

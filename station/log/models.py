@@ -272,3 +272,18 @@ class Seal(Base):
     signature: Mapped[str | None] = mapped_column(String(160))  # Ed25519 over the seal, hex (station key)
 
     inspection: Mapped[Inspection | None] = relationship(back_populates="seal")
+
+
+class OutboxEntry(Base):
+    """The fleet outbox (revision 0005): a sealed link the office has committed (station.fleet.sync).
+
+    Written only after the office's transaction committed; a seal with no row here (or whose hash differs from
+    the row's) is pending."""
+
+    __tablename__ = "uploads"
+
+    seq: Mapped[int] = mapped_column(Integer, primary_key=True)  # seals.id (no foreign key: the outbox never blocks)
+    station_id: Mapped[str] = mapped_column(String(64))
+    hash: Mapped[str] = mapped_column(String(64))
+    sent_at: Mapped[datetime] = mapped_column(default=utcnow)
+    office_received_at: Mapped[datetime | None] = mapped_column()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import re
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -84,6 +85,9 @@ def seal_text(seal_hash: str | None, seq: int | None) -> str:
     return f"sha256 {seal_hash[:SEAL_PREFIX_LEN]}  log seal #{seq}"
 
 
+TICKET_SEAL_RE = re.compile(rf"sha256 ([0-9a-f]{{{SEAL_PREFIX_LEN}}})(?:  log seal #(\d+))?")  # seal_text, printed
+
+
 def ticket_text_for_seal(text: str, seal_hash: str | None, seq: int | None = None) -> str:
     """The ticket text as sealed: its printed seal (and link number) put back to the placeholders."""
     if not seal_hash:
@@ -93,11 +97,42 @@ def ticket_text_for_seal(text: str, seal_hash: str | None, seq: int | None = Non
     return text.replace(seal_hash[:SEAL_PREFIX_LEN], SEAL_PLACEHOLDER)
 
 
-def samples_digest(session: Session, inspection_id: int) -> dict[str, dict[str, Any]]:
-    """Per group id: the count and sha256 of the raw samples in (seq, id) order."""
+def sample_bytes(
+    seq: int,
+    row_id: int,
+    t_s: float,
+    host_time_s: float,
+    theta_deg: float,
+    high_front_n: float,
+    high_rear_n: float,
+    low_front_n: float,
+    low_rear_n: float,
+    direction: str,
+) -> bytes:
+    """What one raw sample adds to its group's digest."""
+    packed = _SAMPLE.pack(seq, row_id, t_s, host_time_s, theta_deg, high_front_n, high_rear_n, low_front_n, low_rear_n)
+    return packed + direction.encode("ascii", "replace")
+
+
+def samples_digest_of_rows(rows_by_group: dict[str, list[Any]]) -> dict[str, dict[str, Any]]:
+    """The samples part from the rows themselves (per group id: [seq, id, t_s, host_time_s, theta_deg, four pad
+    loads N, direction] in (seq, id) order), as ``samples_digest`` computes it from the log."""
+    out: dict[str, dict[str, Any]] = {}
+    for gid in sorted(rows_by_group, key=int):
+        h = hashlib.sha256()
+        for r in rows_by_group[gid]:
+            h.update(sample_bytes(*r))
+        out[str(gid)] = {"count": len(rows_by_group[gid]), "sha256": h.hexdigest()}
+    return out
+
+
+def sample_rows(session: Session, inspection_id: int) -> dict[str, list[list[Any]]]:
+    """Per group id: the raw samples as [seq, id, t_s, host_time_s, theta_deg, four pad loads N, direction], in
+    (seq, id) order (what a record bundle carries, and what the samples part digests)."""
     cols = (
         RawSample.group_id,
         RawSample.seq,
+        RawSample.id,
         RawSample.t_s,
         RawSample.host_time_s,
         RawSample.theta_deg,
@@ -106,29 +141,21 @@ def samples_digest(session: Session, inspection_id: int) -> dict[str, dict[str, 
         RawSample.low_front_n,
         RawSample.low_rear_n,
         RawSample.direction,
-        RawSample.id,
     )
     stmt = (
         select(*cols)
         .where(RawSample.inspection_id == inspection_id)
         .order_by(RawSample.group_id, RawSample.seq, RawSample.id)
     )
-    out: dict[str, dict[str, Any]] = {}
-    h: Any = None
-    current: int | None = None
-    n = 0
+    out: dict[str, list[list[Any]]] = {}
     for row in session.execute(stmt):
-        gid = row[0]
-        if gid != current:
-            if h is not None:
-                out[str(current)] = {"count": n, "sha256": h.hexdigest()}
-            h, current, n = hashlib.sha256(), gid, 0
-        h.update(_SAMPLE.pack(row[1], row[10], *row[2:9]))
-        h.update(row[9].encode("ascii", "replace"))
-        n += 1
-    if h is not None:
-        out[str(current)] = {"count": n, "sha256": h.hexdigest()}
+        out.setdefault(str(row[0]), []).append(list(row[1:]))
     return out
+
+
+def samples_digest(session: Session, inspection_id: int) -> dict[str, dict[str, Any]]:
+    """Per group id: the count and sha256 of the raw samples in (seq, id) order."""
+    return samples_digest_of_rows(sample_rows(session, inspection_id))
 
 
 def _event_json(e: Event) -> dict[str, Any]:
@@ -207,6 +234,11 @@ def canonical_record(
     }
 
 
+def record_parts(record: dict[str, Any]) -> dict[str, Any]:
+    """The part digests of an inspection's canonical record."""
+    return _parts(record)
+
+
 def _parts(record: dict[str, Any]) -> dict[str, Any]:
     parts: dict[str, Any] = {k: _sha(canonical_json(record[k])) for k in PARTS if k != "samples"}
     parts["samples"] = record["samples"]  # per group: count + digest, to name the group
@@ -220,7 +252,12 @@ def seal_hash(prev_hash: str, record: dict[str, Any]) -> str:
 
 def link_hash(prev_hash: str, kind: str, subject: str | None, sealed_at: datetime, parts: dict[str, Any]) -> str:
     """Format 2: the hash over the link's kind, subject, time and part digests."""
-    body = {"format": FORMAT, "kind": kind, "subject": subject, "sealed_at": _iso(sealed_at), "parts": parts}
+    return link_hash_iso(prev_hash, kind, subject, _iso(sealed_at), parts)
+
+
+def link_hash_iso(prev_hash: str, kind: str, subject: str | None, sealed_at: str | None, parts: dict[str, Any]) -> str:
+    """``link_hash`` with the time as its ISO text (as a record bundle carries it)."""
+    body = {"format": FORMAT, "kind": kind, "subject": subject, "sealed_at": sealed_at, "parts": parts}
     return _sha(prev_hash + canonical_json(body))
 
 
@@ -270,40 +307,51 @@ def _split(subject: str | None) -> tuple[str, str]:
     return kind, key
 
 
-def link_parts(session: Session, kind: str, key: str, seal: Seal | None = None) -> dict[str, Any] | None:
-    """The part digests of the row a link seals, as the row is now; None when the row is gone."""
+def link_content(session: Session, kind: str, key: str, seal: Seal | None = None) -> dict[str, Any] | None:
+    """What a link seals, as the row is now (None when the row is gone): an inspection's canonical record, a
+    ticket's JSON with its PDF bytes (``{"ticket", "pdf"}``), or the row's JSON for the other kinds."""
     if kind == "inspection":
         iid = int(key)
         if session.get(Inspection, iid) is None:
             return None
-        return _parts(canonical_record(session, iid, seal.hash if seal else None, seal.id if seal else None))
+        return canonical_record(session, iid, seal.hash if seal else None, seal.id if seal else None)
     if kind == "ticket":
         t = session.get(Ticket, int(key))
-        if t is None:
-            return None
-        return {
-            "ticket": _sha(canonical_json(ticket_json(t))),
-            "pdf": None if t.pdf is None else hashlib.sha256(t.pdf).hexdigest(),
-        }
+        return None if t is None else {"ticket": ticket_json(t), "pdf": t.pdf}
     if kind == "print":
         p = session.get(Print, int(key))
-        return None if p is None else {"print": _sha(canonical_json(print_json(p)))}
+        return None if p is None else print_json(p)
     if kind == "event":
         e = session.get(Event, int(key))
-        if e is None:
-            return None
-        return {
-            "event": _sha(
-                canonical_json({**_event_json(e), "inspection_id": e.inspection_id, "station_id": e.station_id})
-            )
-        }
+        return None if e is None else {**_event_json(e), "inspection_id": e.inspection_id, "station_id": e.station_id}
     if kind == "calibration":
         c = session.get(Calibration, int(key))
-        return None if c is None else {"calibration": _sha(canonical_json(calibration_json(c)))}
+        return None if c is None else calibration_json(c)
     if kind == "station":
         st = session.get(Station, key)
-        return None if st is None else {"station": _sha(canonical_json(station_json(st)))}
+        return None if st is None else station_json(st)
     raise LogError(f"unknown seal kind {kind!r}")
+
+
+def content_parts(kind: str, content: dict[str, Any]) -> dict[str, Any]:
+    """The part digests of a link's content (``link_content``): pure, so the office can recompute them."""
+    if kind == "inspection":
+        return _parts(content)
+    if kind == "ticket":
+        pdf = content["pdf"]
+        return {
+            "ticket": _sha(canonical_json(content["ticket"])),
+            "pdf": None if pdf is None else hashlib.sha256(pdf).hexdigest(),
+        }
+    if kind in ("print", "event", "calibration", "station"):
+        return {kind: _sha(canonical_json(content))}
+    raise LogError(f"unknown seal kind {kind!r}")
+
+
+def link_parts(session: Session, kind: str, key: str, seal: Seal | None = None) -> dict[str, Any] | None:
+    """The part digests of the row a link seals, as the row is now; None when the row is gone."""
+    content = link_content(session, kind, key, seal)
+    return None if content is None else content_parts(kind, content)
 
 
 def last_seal(session: Session) -> Seal | None:
@@ -441,6 +489,11 @@ _PART_NAMES = {
     "station": "the station row (name, software version)",
 }
 _META_PARTS = ("late",)
+
+
+def diff_parts(sealed: dict[str, Any], now: dict[str, Any], group_names: dict[str, str]) -> list[str]:
+    """What differs between sealed and recomputed part digests, naming the part (and the group of samples)."""
+    return _diff_parts(sealed, now, group_names)
 
 
 def _diff_parts(sealed: dict[str, Any], now: dict[str, Any], group_names: dict[str, str]) -> list[str]:

@@ -63,14 +63,24 @@ class Ed25519Signer:
         return self._key.sign(message)
 
 
-def _write_private(path: Path, data: bytes, mode: int) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+def _write_private(path: Path, data: bytes, mode: int) -> bool:
+    """Write ``path`` whole or not at all (a temporary file linked into place); False if it already exists (a
+    second station process made the key at the same moment: the caller loads that one)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
     try:
         os.write(fd, data)
         os.fsync(fd)
     finally:
         os.close(fd)
-    os.chmod(path, mode)
+    try:
+        os.chmod(tmp, mode)
+        os.link(tmp, path)
+    except FileExistsError:
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
+    return True
 
 
 def load_or_create(data_dir: str | os.PathLike[str]) -> Ed25519Signer | None:
@@ -84,27 +94,32 @@ def load_or_create(data_dir: str | os.PathLike[str]) -> Ed25519Signer | None:
     d = Path(data_dir)
     path = d / KEY_FILE
     try:
-        if path.exists():
-            mode = path.stat().st_mode & 0o777
-            if mode & 0o077:
-                os.chmod(path, 0o600)
-                log.warning("station seal key %s was readable by others (%o): now 0600", path, mode)
-            key = serialization.load_pem_private_key(path.read_bytes(), password=None)
-            if not isinstance(key, Ed25519PrivateKey):
-                raise LogError(f"{path} is not an Ed25519 key", "move it away; the station makes a new one")
-            signer = Ed25519Signer(key)
-        else:
+        made = None
+        if not path.exists():
             key = Ed25519PrivateKey.generate()
             pem = key.private_bytes(
                 serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
             )
-            _write_private(path, pem, 0o600)
-            signer = Ed25519Signer(key)
-            log.info("station seal key made: %s (key id %s)", path, key_id(signer.public_hex))
+            if _write_private(path, pem, 0o600):
+                made = Ed25519Signer(key)
+                log.info("station seal key made: %s (key id %s)", path, key_id(made.public_hex))
+        if made is not None:
+            signer = made
+        else:
+            mode = path.stat().st_mode & 0o777
+            if mode & 0o077:
+                os.chmod(path, 0o600)
+                log.warning("station seal key %s was readable by others (%o): now 0600", path, mode)
+            loaded = serialization.load_pem_private_key(path.read_bytes(), password=None)
+            if not isinstance(loaded, Ed25519PrivateKey):
+                raise LogError(f"{path} is not an Ed25519 key", "move it away; the station makes a new one")
+            signer = Ed25519Signer(loaded)
         pub = d / PUBLIC_FILE
         if not pub.exists() or pub.read_text(encoding="ascii").strip() != signer.public_hex:
-            pub.write_text(signer.public_hex + "\n", encoding="ascii")
-            os.chmod(pub, 0o644)
+            tmp = pub.with_name(f".{pub.name}.{os.getpid()}.tmp")
+            tmp.write_text(signer.public_hex + "\n", encoding="ascii")
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, pub)  # whole or not at all: another process may be reading it
         return signer
     except (OSError, ValueError) as exc:
         raise LogError(

@@ -3,7 +3,9 @@
 Samples are queued by the acquisition thread (``put`` never touches the database) and written by the writer's
 own thread in batches: one core ``executemany`` INSERT in one transaction per batch, every ``batch_size``
 samples or every ``flush_interval_s``, whichever comes first. A crash therefore loses at most the batch being
-collected. ``flush()`` blocks until everything queued so far is committed; ``close()`` flushes and stops.
+collected. ``flush()`` blocks until everything queued so far is committed; ``close()`` flushes and stops. A writer that
+failed (the database locked beyond the bound, the disk full) takes no more samples until ``reopen()`` gives it a
+new thread and queue, once the database is writable again (station.inspection.Inspection.recover_log).
 """
 
 from __future__ import annotations
@@ -88,9 +90,10 @@ class SampleWriter:
         self.rows_written = 0
         self.lock_retries = 0
         self.batches_written = 0
+        self.reopened = 0  # how often a failed writer was reopened
+        self._name = name
         self._stmt = insert(cast(Table, RawSample.__table__))
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
+        self._thread = self._start(self._q)
 
     # --- producer side -------------------------------------------------------------------
     def put(self, sample: Sample) -> None:
@@ -131,6 +134,30 @@ class SampleWriter:
         if self._error is not None:
             raise self._failure()
 
+    def reopen(self, timeout_s: float = 10.0) -> bool:
+        """Give a failed writer a new thread and queue (the caller has checked the database is writable again);
+        the samples it could not write stay lost. False when it had not failed. LogError when it is closed or its
+        failed thread does not stop."""
+        if self._error is None:
+            return False
+        if self._closed:
+            raise LogError("sample writer is closed; it cannot be reopened")
+        old_q, old_thread = self._q, self._thread
+        old_q.put(_STOP)  # a failed thread writes nothing more: it only drains its queue and stops
+        old_thread.join(timeout_s)
+        if old_thread.is_alive():
+            raise LogError(f"the failed sample writer did not stop within {timeout_s:g} s", "restart the station")
+        self._q = queue.SimpleQueue()  # before the error is cleared: a put that sees no error queues here
+        self._error = None
+        self.reopened += 1
+        self._thread = self._start(self._q)
+        return True
+
+    def _start(self, q: queue.SimpleQueue[Any]) -> threading.Thread:
+        t = threading.Thread(target=self._run, args=(q,), name=self._name, daemon=True)
+        t.start()
+        return t
+
     @property
     def error(self) -> BaseException | None:
         return self._error
@@ -152,7 +179,7 @@ class SampleWriter:
         )
 
     # --- writer thread -------------------------------------------------------------------
-    def _run(self) -> None:
+    def _run(self, q: queue.SimpleQueue[Any]) -> None:
         batch: list[dict[str, Any]] = []
         waiting: list[_Flush] = []
         deadline = time.monotonic() + self._interval_s
@@ -160,7 +187,7 @@ class SampleWriter:
         while not stop:
             timeout = max(0.0, deadline - time.monotonic())
             try:
-                item = self._q.get(timeout=timeout)
+                item = q.get(timeout=timeout)
             except queue.Empty:
                 item = None
             if isinstance(item, Sample):
@@ -168,7 +195,7 @@ class SampleWriter:
                 # drain what is already queued without waking up per sample
                 while len(batch) < self._batch_size:
                     try:
-                        item = self._q.get_nowait()
+                        item = q.get_nowait()
                     except queue.Empty:
                         item = None
                         break

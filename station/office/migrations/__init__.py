@@ -1,0 +1,1 @@
+"""Alembic migration scripts of the office schema (configured from code by station.office.migrate)."""
