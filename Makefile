@@ -26,10 +26,11 @@ lint: venv
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
-# the tests run in TEST_WORKERS processes (pytest-xdist; 0 = in this process); an idle worker steals queued tests
+# the tests run in TEST_WORKERS processes (pytest-xdist; 0 = in this process); a module whose tests share one
+# station (pytest.mark.xdist_group) runs whole on one worker
 TEST_WORKERS ?= 2
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist worksteal
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 bench: venv
 	$(PY) -m bench

@@ -319,7 +319,7 @@ def _validate(c: StationConfig) -> None:
     _check(0.5 <= c.verdict.confidence < 1.0, s, "[verdict] confidence", "must be in [0.5, 1)")
     _check(c.calibration.interval_days > 0, s, "[calibration] interval_days", "must be > 0 days")
     _check(c.calibration.overdue in ("warn", "refuse"), s, "[calibration] overdue", "must be 'warn' or 'refuse'")
-    _check(c.fleet.interval_s > 0, s, "[fleet] interval_s", "must be > 0 s")
+    _check(0 < c.fleet.interval_s <= 86400, s, "[fleet] interval_s", "must be in (0, 86400] s")
     _check(c.model.conventions in CONVENTIONS, s, "[model] conventions", f"must be one of {sorted(CONVENTIONS)}")
 
 

@@ -601,6 +601,8 @@ class Inspection:
             if problem is not None:
                 self._event("info", f"entries refused before the analysis: {problem.user_message}")
                 raise problem
+        if self.seq.state is State.ENTRIES:
+            self._flush_samples()  # every raw sample in the log before a verdict is computed from them
         with self._lock:
             self._pending_entries = entries
             self._operator(Event.SUBMIT_ENTRIES, "operator: entries submitted")
@@ -1117,7 +1119,8 @@ class Inspection:
         self._finish_record("done", self.summary)
 
     def _flush_samples(self) -> None:
-        """Wait until the raw samples queued so far are in the log (a seal must not be followed by more)."""
+        """Wait until the raw samples queued so far are in the log (a seal must not be followed by more). A flush
+        that fails means this inspection lost samples: it gets no verdict (``_log_lost``)."""
         flush = getattr(self.daq.sink, "flush", None)
         if flush is None or self.daq.log_error:
             return
@@ -1125,6 +1128,8 @@ class Inspection:
             flush()
         except StationError as exc:  # the writer failed meanwhile: the Daq trips on the next sample
             log.error("raw samples not flushed before the seal: %s", exc.user_message)
+            if self.inspection_id is not None and not self._log_lost:
+                self._log_lost = f"the last samples could not be written ({exc.user_message})"
 
     def _finish_record(self, outcome: str, summary: Mapping[str, Any]) -> None:
         if self.log_store is not None and self.inspection_id is not None:

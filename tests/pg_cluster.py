@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import pwd
+import re
 import shutil
 import signal
 import socket
@@ -41,14 +42,37 @@ def find_bindir() -> Path:
     if found:
         candidates.append(Path(found).resolve().parent)
     candidates += sorted(Path("/usr/lib/postgresql").glob("*/bin"), reverse=True)
+    too_old: list[str] = []
     for d in candidates:
         if (d / "initdb").exists() and (d / "postgres").exists():
+            major = _major_version(d / "postgres")
+            if major is not None and major < MIN_MAJOR:
+                too_old.append(f"{d} is PostgreSQL {major}")
+                continue
             return d
+    if too_old:
+        raise PgUnavailable(
+            f"the office tests need a PostgreSQL >= {MIN_MAJOR} server; found only {', '.join(too_old)}: install a "
+            "newer one or set PG_BINDIR to its bin folder"
+        )
     raise PgUnavailable(
         "the office tests need a PostgreSQL >= 15 server: initdb and postgres were not found on PATH "
         "(nor in $PG_BINDIR or /usr/lib/postgresql/*/bin); install it (Debian: apt-get install postgresql) "
         "or set PG_BINDIR to the folder that holds them"
     )
+
+
+MIN_MAJOR = 15  # the office's requirement (README)
+
+
+def _major_version(postgres: Path) -> int | None:
+    """The major version `postgres --version` prints (None if it cannot say)."""
+    try:
+        out = subprocess.run([str(postgres), "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    m = re.search(r"(\d+)(?:\.\d+)?", out)
+    return int(m.group(1)) if m else None
 
 
 def _free_port() -> int:

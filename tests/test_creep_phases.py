@@ -18,7 +18,8 @@ from sim.faults import Fault, FaultKind
 from station.sequencer import State
 from tests.test_faults_sim import Station, retry, wait
 
-pytestmark = pytest.mark.timeout(600)
+# one worker runs the whole module (make test: --dist loadgroup): its tests share one station
+pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group("test_creep_phases")]
 CREEP_M_S = 0.02
 
 

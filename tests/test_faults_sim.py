@@ -452,3 +452,23 @@ def test_a_dead_simulation_is_a_device_failure_the_station_sees(station: Station
     trip = insp.monitor.latched
     assert trip is not None and "heartbeat lost" in trip.cause.value, trip
     assert any(k == "trip" for k, _ in st.events())
+
+
+def test_samples_the_log_cannot_take_at_the_end_give_no_verdict(tmp_path: Path) -> None:
+    """Issue 14, item 3 end to end: the writer fails on the inspection's last samples (the flush before the
+    analysis raises). The verdict is withheld, the ticket says NOT ASSESSED with the reason, the deck is level."""
+    from station.log.db import LogError
+
+    cfg = load_station_config("config/station.toml")
+    with SimSession(cfg, "test2", db=f"{tmp_path}/log.db", ticket_dir=f"{tmp_path}/t") as ses:
+        sink = ses.inspection.daq.sink
+
+        def failing_flush() -> None:
+            raise LogError("the raw-sample log failed: disk I/O error", "check the database")
+
+        sink.flush = failing_flush  # type: ignore[method-assign]
+        summary = ses.run(step_timeout_s=600)
+        assert abs(ses.inspection.daq.latest().angle_rad) < 0.2 * DEG  # the deck stays where the tilts left it
+    assert summary["verdict"] in ("NOT_ASSESSED", "not assessed"), summary["verdict"]
+    reasons = " ".join(summary.get("not_assessed") or [])
+    assert "lost samples" in reasons and "could not be written" in reasons, reasons

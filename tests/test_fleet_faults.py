@@ -146,6 +146,13 @@ def _wait(pred: Any, proc: subprocess.Popen[bytes]) -> None:
     assert pred() and proc.poll() is None, "station sync ended or stalled by itself"
 
 
+def _wait_until(pred: Any) -> None:
+    deadline = time.monotonic() + 120  # a generous bound on a predicate, not a speed assertion
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert pred()
+
+
 def _office_idle(office: Engine) -> bool:
     """No other session of the office database is inside a statement or a transaction (a COMMIT it was sent has
     been carried out)."""
@@ -170,14 +177,19 @@ def test_sync_sigkilled_mid_sync(pg_cluster: PgCluster, office: Engine, office_u
         argv = [sys.executable, "-c", CHILD, "--db", str(db), "--office", url, "--batch", "1", "--loop"]
         return subprocess.Popen([*argv, "--interval", "3600"], env=env, stdout=subprocess.DEVNULL)
 
-    # 1: killed at a random point of its run (building a bundle, in the office's transaction, writing the outbox)
+    # 1: killed inside the office's transaction of its first-th batch (the record sent, not committed); where it
+    # stops is set by the proxy, not by how fast the host runs the child
     first = rng.randint(1, total // 2)
-    proc = child(office_url)
-    try:
-        _wait(lambda: _held(office) >= first, proc)
-    finally:
-        _kill(proc)
+    with CuttingProxy(pg_cluster.port) as proxy:
+        proxy.stall_after(b"INSERT INTO office_records", first)
+        proc = child(make_url(office_url).set(port=proxy.port).render_as_string(hide_password=False))
+        try:
+            _wait(proxy.stalled.is_set, proc)
+        finally:
+            _kill(proc)
     _intact(db)
+    _wait_until(lambda: _office_idle(office))  # the office rolled the cut transaction back
+    assert _held(office) == first - 1
     # 2: killed at the worst point: the office committed its k-th record, the answer has not reached the station
     with CuttingProxy(pg_cluster.port) as proxy:
         done = _held(office)

@@ -41,7 +41,8 @@ SCENARIO_TIMEOUT_S = 600.0
 # and test1's analysis takes the longest
 SLOW_FIRST = ("lifts_below_max", "test1")
 # the first test to ask for a result waits for its scenario's whole run (1 to 3 minutes on a busy 2-core machine)
-pytestmark = pytest.mark.timeout(SCENARIO_TIMEOUT_S + 60)
+# one worker runs the whole module (make test: --dist loadgroup): its tests share one station
+pytestmark = [pytest.mark.timeout(SCENARIO_TIMEOUT_S + 60), pytest.mark.xdist_group("test_inspection_sim")]
 
 
 def quick_config(cfg) -> InspectionConfig:  # type: ignore[no-untyped-def]

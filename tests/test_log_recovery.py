@@ -31,7 +31,8 @@ from station.errors import SafetyTrip, SequenceError
 from station.sequencer import State
 from tests.test_faults_sim import TILT_DEG, Station, retry, wait
 
-pytestmark = pytest.mark.timeout(900)
+# one worker runs the whole module (make test: --dist loadgroup): its tests share one station
+pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group("test_log_recovery")]
 TILT_RATE_DEG_S = 0.1  # slow, so a log failure (bounded lock retry, then the trip) lands in mid-tilt
 
 

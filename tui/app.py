@@ -248,7 +248,7 @@ class StationConsole(App[None]):
             self.exit()
             return
         under_way = bool(view.vehicle_id) and view.state not in ("done", "aborted")
-        tilted = abs(view.angle_rad) > QUIT_LEVEL_RAD or view.state == "recovery"
+        tilted = not abs(view.angle_rad) <= QUIT_LEVEL_RAD or view.state == "recovery"  # nan: not known level
         if not under_way and view.state not in QUIT_WAIT_STATES and tilted:
             # no inspection to abort, but the deck is not known level: leaving it so is the operator's call
             question = (

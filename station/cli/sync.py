@@ -83,8 +83,8 @@ def _print(report: SyncReport, as_json: bool, office: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from station.log.db import resolve_url
 
-    if not (args.interval > 0):
-        raise UsageError(f"--interval {args.interval}: give a positive number of seconds")
+    if not (0 < args.interval <= 86400):
+        raise UsageError(f"--interval {args.interval}: give a number of seconds from 0 to 86400 (one day)")
     if args.batch < 1:
         raise UsageError(f"--batch {args.batch}: give at least 1")
     db, station = args.db, args.station

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import sqlite3
 from pathlib import Path
 from typing import Any
@@ -86,7 +87,8 @@ def make_engine(url_or_path: str | os.PathLike[str] | None = None, *, must_exist
     try:
         engine = create_engine(url, **kwargs)
     except (ArgumentError, NoSuchModuleError) as exc:
-        raise LogError(f"not a usable database URL: {url!r} ({exc})", "use a path or e.g. sqlite:///x.db") from None
+        shown = re.sub(r"(?<=:)[^:/@]*(?=@)", "***", f"{url!r} ({exc})")  # never echo a password
+        raise LogError(f"not a usable database URL: {shown}", "use a path or e.g. sqlite:///x.db") from None
     except ImportError as exc:  # e.g. postgresql:// without psycopg installed
         raise LogError(
             f"the database driver for {url.split(':', 1)[0]}:// is not installed (no module {exc.name!r})",

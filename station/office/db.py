@@ -34,7 +34,7 @@ def make_office_engine(url: str, *, pool_size: int = 2) -> Engine:
         u = make_url(url)
     except ArgumentError:
         raise OfficeError(
-            f"not a database URL: {url!r}", "give the office as postgresql+psycopg://USER:PASSWORD@HOST:PORT/DB"
+            "the office URL is not a database URL", "give the office as postgresql+psycopg://USER:PASSWORD@HOST:PORT/DB"
         ) from None
     if u.get_backend_name() != "postgresql":
         raise OfficeError(
