@@ -105,6 +105,15 @@ def test_unregistered_station_is_quarantined_then_accepted_once_registered(offic
     assert {o.status for o in ingest_batch(office, "ST-A", ups)} == {STORED}
 
 
+def test_one_key_cannot_be_registered_to_two_stations(office: Engine, station_a: Path) -> None:
+    """A signature does not name its station: the same key under a second id (a cloned station image) would let
+    one station's records pass as the other's, so the office refuses it."""
+    register_station(office, "ST-A", _key(station_a))
+    with pytest.raises(OfficeError, match="already registered to station 'ST-A'"):
+        register_station(office, "ST-B", _key(station_a))
+    assert register_station(office, "ST-A", _key(station_a)) is False  # re-registering the same pair is fine
+
+
 def test_replay_of_a_record_under_another_station_is_refused(office: Engine, station_a: Path, station_b: Path) -> None:
     register_station(office, "ST-A", _key(station_a))
     register_station(office, "ST-B", _key(station_b))

@@ -24,17 +24,18 @@ log = logging.getLogger(__name__)
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 
 
-def alembic_config(engine: Engine | None = None) -> Config:
-    """An Alembic Config pointing at station/migrations; the engine is handed to env.py directly."""
+def alembic_config(engine: Engine | None = None, scripts: Path = MIGRATIONS_DIR) -> Config:
+    """An Alembic Config pointing at ``scripts`` (default station/migrations); the engine is handed to env.py
+    directly."""
     cfg = Config()
-    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    cfg.set_main_option("script_location", str(scripts))
     cfg.attributes["engine"] = engine
     return cfg
 
 
-def head() -> str:
-    """The newest revision id of the migration scripts."""
-    rev = ScriptDirectory.from_config(alembic_config()).get_current_head()
+def head(scripts: Path = MIGRATIONS_DIR) -> str:
+    """The newest revision id of the migration scripts in ``scripts``."""
+    rev = ScriptDirectory.from_config(alembic_config(scripts=scripts)).get_current_head()
     assert rev is not None
     return rev
 

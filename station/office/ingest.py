@@ -254,6 +254,19 @@ def register_station(
         raise OfficeError(f"station id {station_id!r} must be 1 to 64 characters")
     try:
         with Session(engine) as s, s.begin():
+            # a seal's signature does not name its station: one key under two ids would let a record of one
+            # pass as the other's (a cloned station image); each station needs its own key
+            other = s.scalar(
+                select(OfficeStation.station_id).where(
+                    OfficeStation.public_key == key, OfficeStation.station_id != station_id
+                )
+            )
+            if other is not None:
+                raise OfficeError(
+                    f"key id {_kid(key)} is already registered to station {other!r}",
+                    "each station needs its own key: make one on that station (station supervisor key) and "
+                    "register its station-seal.pub",
+                )
             st = s.get(OfficeStation, station_id, with_for_update=True)
             if st is not None:
                 if st.public_key != key:

@@ -8,10 +8,11 @@ from pathlib import Path
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
-from alembic.script import ScriptDirectory
 from alembic.util.exc import CommandError
 from sqlalchemy import Engine, text
 from sqlalchemy.exc import DBAPIError
+
+from station.log import migrate as log_migrate
 
 from .db import MIN_SERVER_VERSION, OfficeError, unreachable
 
@@ -20,16 +21,11 @@ VERSION_TABLE = "office_alembic_version"
 
 
 def alembic_config(engine: Engine | None = None) -> Config:
-    cfg = Config()
-    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
-    cfg.attributes["engine"] = engine
-    return cfg
+    return log_migrate.alembic_config(engine, MIGRATIONS_DIR)
 
 
 def head() -> str:
-    rev = ScriptDirectory.from_config(alembic_config()).get_current_head()
-    assert rev is not None
-    return rev
+    return log_migrate.head(MIGRATIONS_DIR)
 
 
 def current(engine: Engine) -> str | None:
