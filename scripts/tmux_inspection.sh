@@ -184,6 +184,15 @@ see "Result  (p print" 400
 see "ticket:" 60
 snap result
 
+# 7b. the tilt plots: scroll down to the first group's plot, tab to the next group's
+press_until Down "tilt fit tractor_rear" 30
+for _ in $(seq 14); do key Down; done
+see "up points" 20
+snap tilt-plot-tractor-rear
+key Tab
+see "tilt fit trailer" 20
+snap tilt-plot-trailer
+
 # 8. the ticket printed again (p) and the console left (no inspection under way: no question)
 key p
 see "ticket printed" 60

@@ -114,6 +114,7 @@ class SafetySettings:
     lift_margin_deg: float = 0.5
     standstill_window_s: float = 1.0
     standstill_max_std_n: float = 150.0
+    standstill_release_s: float = 0.5
     creep_total_frac: float = 0.02
     creep_front_share: float = 0.01
     cargo_shift_share: float = 0.03
@@ -238,6 +239,7 @@ SAFETY_RANGES: dict[tuple[str, str], tuple[float, float, str]] = {
     ("safety", "lift_margin_deg"): (0.1, 2.0, "deg: the lift-trend guard's margin"),
     ("safety", "standstill_window_s"): (0.5, 5.0, "s of standstill before weighing or tilting"),
     ("safety", "standstill_max_std_n"): (10.0, 1000.0, "N: scale-total std that still counts as standstill"),
+    ("safety", "standstill_release_s"): (0.1, 2.0, "s the motion test must fail before a standstill is lost"),
     ("safety", "creep_total_frac"): (0.005, 0.10, "relative change of the scale total that is creep"),
     ("safety", "creep_front_share"): (0.005, 0.10, "change of the front-cell share that is creep"),
     ("safety", "cargo_shift_share"): (0.005, 0.10, "jump of H/(H+L) off its trend that is a cargo shift"),
@@ -265,6 +267,13 @@ def _validate_ranges(c: StationConfig) -> None:
 def _validate(c: StationConfig) -> None:
     s = c.source
     _validate_ranges(c)
+    _check(
+        c.safety.standstill_release_s < c.safety.standstill_window_s,
+        s,
+        "[safety] standstill_release_s",
+        f"= {c.safety.standstill_release_s!r} must be shorter than standstill_window_s "
+        f"({c.safety.standstill_window_s!r}): a load step at rest must still end the standstill",
+    )
     _check(c.hardware.kind in ("sim", "canopen+serial"), s, "[hardware] kind", "must be 'sim' or 'canopen+serial'")
     _check(c.hardware.time_scale > 0, s, "[hardware] time_scale", "must be > 0")
     ids = {"[drive] node_id": c.drive.node_id, "[inclinometer] node_id": c.inclinometer.node_id}

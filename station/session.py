@@ -363,6 +363,7 @@ def inspection_config_from(cfg: StationConfig) -> Any:
         trend_margin_rad=s.lift_margin_deg * DEG,
         standstill_window_s=s.standstill_window_s,
         standstill_max_std_n=s.standstill_max_std_n,
+        standstill_release_s=s.standstill_release_s,
         creep_total_frac=s.creep_total_frac,
         creep_front_share=s.creep_front_share,
         cargo_shift_share=s.cargo_shift_share,

@@ -15,6 +15,7 @@ BAD = [
     ("safety", "lift_margin_deg", -10.0),
     ("safety", "standstill_max_std_n", 1e12),
     ("safety", "standstill_window_s", 1e12),
+    ("safety", "standstill_release_s", 1e12),
     ("safety", "heartbeat_timeout_ms", 1_000_000_000),
     ("safety", "creep_total_frac", 0.9),
     ("safety", "high_side_min_share", 0.0001),
@@ -28,6 +29,17 @@ BAD = [
 def test_a_value_that_switches_a_guard_off_is_refused(section: str, key: str, value: float) -> None:
     with pytest.raises(StationConfigError, match=rf"\[{section}\] {key} = .* outside its allowed range"):
         station_config_from_mapping({section: {key: value}}, "station.toml")
+
+
+def test_the_standstill_hysteresis_is_read_from_the_file_and_must_be_shorter_than_the_window() -> None:
+    """Issue 11 item 13: the release time of the standstill hysteresis is a station setting that reaches the
+    inspection; one as long as the window would let a load step at rest pass as standstill, so it is refused."""
+    from station.session import inspection_config_from
+
+    cfg = station_config_from_mapping({"safety": {"standstill_release_s": 0.3}}, "station.toml")
+    assert inspection_config_from(cfg).safety.standstill_release_s == 0.3
+    with pytest.raises(StationConfigError, match=r"standstill_release_s = 1.0 must be shorter than standstill_window_s"):
+        station_config_from_mapping({"safety": {"standstill_release_s": 1.0}}, "station.toml")
 
 
 def test_the_shipped_config_and_the_defaults_are_inside_every_range() -> None:

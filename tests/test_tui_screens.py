@@ -4,6 +4,7 @@ result rendering, help, calibration PIN, and the log review over a real SQLite l
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -13,6 +14,7 @@ from typing import Any
 import pytest
 
 from model.recording import OperatorEntries
+from model.verdict import Verdict
 from station.log.repository import LogRepository
 from tests.test_tui_fakes import RESULT, actions, fake_session, ready_view
 from tui.app import StationConsole
@@ -426,8 +428,47 @@ async def test_review_finds_a_logged_inspection_and_reprints_it(tmp_path: Path) 
 
 
 def test_session_result_dict_falls_back_to_not_assessed() -> None:
-    s = fake_session(replace(ready_view(), state="done", verdict="not assessed"))
+    s = fake_session(replace(ready_view(), state="done", verdict=Verdict.NOT_ASSESSED))
     s.inspection.not_assessed = ["trailer group not tilted"]  # type: ignore[attr-defined]
     r = s.result_dict()
     assert r == {"assessed": False, "verdict": "NOT_ASSESSED", "reason": "trailer group not tilted"}
     assert math.isclose(s.max_angle_rad, 7.5 * math.pi / 180)
+
+
+async def test_the_result_at_80x24_cuts_no_text_and_draws_each_groups_tilt_plot() -> None:
+    """Issue 11 items 12 and 16: the limit's source and a long rigid-body reason are wrapped, not cut, and the
+    tilt plot (points and fitted lines of both passes) is drawn for each tilted group in turn (tab)."""
+    from textual.app import App
+
+    from tui.result import ResultScreen
+
+    reason = (
+        "up: curvature: the quadratic term is significant (t = 138.2) and the slope changes by +14.4% across "
+        "the fit range; the body rolls on its suspension"
+    )
+    cg = [dict(c, rigid_body_ok=False, rigid_body_reason=reason) for c in RESULT["cg"]]
+    passes = RESULT["tilt_fits"][0]["passes"]
+    groups = ["tractor_rear", "trailer"]
+    result = dict(RESULT, cg=cg, tilt_fits=[{"group": g, "passes": passes} for g in groups])
+
+    class Host(App[None]):
+        busy = False  # settle() waits on the console's action thread; this host has none
+
+        def on_mount(self) -> None:
+            self.push_screen(ResultScreen(result))
+
+    app = Host()
+    async with app.run_test(size=SIZE) as pilot:
+        await settle(pilot, lambda: app.screen.name == "result" and app.screen.is_mounted)
+        summary = str(app.screen.query_one("#result-summary").render())
+        assert "Australian PBS standard" in " ".join(summary.split())
+        cg_text = str(app.screen.query_one("#result-cg").render())
+        assert all(len(line) <= 80 for line in cg_text.splitlines())
+        assert "the body rolls on its suspension" in " ".join(cg_text.split())
+        plot: Any = app.screen.query_one("#result-plot")
+        for group in groups * 2:  # tab cycles through the groups
+            assert plot.display
+            drawn = re.sub(r"\x1b\[[0-9;]*m", "", plot.plt.build())  # plotext's canvas, as the widget shows it
+            assert f"tilt fit {group}" in drawn and "up fit" in drawn and "down points" in drawn
+            await pilot.press("tab")
+            await pilot.pause()

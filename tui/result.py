@@ -9,6 +9,7 @@ pure text part (tested on its own). Thresholds in g, heights in m.
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping
 from typing import Any
 
@@ -41,7 +42,7 @@ def render_summary(r: Mapping[str, Any]) -> str:
         f"  limit {_g(r.get('limit_g')):.2f} g ({r.get('vehicle_class', '')})"
     )
     lines.append(verdict_words(r))
-    lines.append(f"limit source: {str(r.get('limit_source', ''))[:62]}")
+    lines.append(textwrap.fill(f"limit source: {r.get('limit_source', '')}", width=78, subsequent_indent="  "))
     return "\n".join(lines)
 
 
@@ -89,7 +90,7 @@ def render_cg(r: Mapping[str, Any]) -> str:
         )
         why = str(c.get("rigid_body_reason") or "")
         if not c.get("rigid_body_ok") and why:
-            rows.append(f"  NO because: {why}"[:78])
+            rows.append(textwrap.fill(why, width=78, initial_indent="  NO because: ", subsequent_indent="    "))
     rows.append(CG_LEGEND)
     return "\n".join(rows)
 
