@@ -38,7 +38,7 @@ def test_the_standstill_hysteresis_is_read_from_the_file_and_must_be_shorter_tha
 
     cfg = station_config_from_mapping({"safety": {"standstill_release_s": 0.3}}, "station.toml")
     assert inspection_config_from(cfg).safety.standstill_release_s == 0.3
-    with pytest.raises(StationConfigError, match=r"standstill_release_s = 1.0 must be shorter than standstill_window_s"):
+    with pytest.raises(StationConfigError, match=r"standstill_release_s = 1.0 must be shorter than standstill_window"):
         station_config_from_mapping({"safety": {"standstill_release_s": 1.0}}, "station.toml")
 
 
