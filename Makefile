@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -c requirements.lock -e '.[test]'
+	$(PY) scripts/compile_kernels.py
 	touch $(STAMP)
 
 # the console on the simulated deck: it asks which vehicle (scenario) drives on, the default leads to a ticket.

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.analysis import AnalysisOptions, _group_cg, analyse, invert_zs3
+from model.analysis import AnalysisOptions, _group_cg, analyse, invert_zs3, measured_slope
 from model.recording import OperatorEntries
 from model.rollover import DEFAULT_STEP_DEG, first_lift_many, solve_exact, solve_incremental
 from model.suspensions import load_suspension_catalog
@@ -32,16 +32,6 @@ ENTRIES = OperatorEntries(
     axle_rating_kg={"tractor_rear": 9072, "trailer": 9072},
 )
 REALISTIC = SensorErrors(load_noise_fs=0.0005, tilt_offset_deg=0.2, tilt_lag_s=1.2)  # 0.3 deg at 0.25 deg/s
-
-
-def _median_ms(fn: Callable[[], object], n: int) -> float:
-    fn()
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def _vehicle(name: str) -> Vehicle:
@@ -66,32 +56,86 @@ def _fold_set(n: int) -> list[Vehicle]:
     return out
 
 
-def _rate(vs: list[Vehicle]) -> tuple[float, int]:
-    """Vehicles per second through the batch solver, and how many of them it found no wheel lift for."""
-    t0 = time.perf_counter()
-    lift = first_lift_many(vs)
-    return len(vs) / (time.perf_counter() - t0), int(np.sum(~lift.converged))
+def _medians(fn: Callable[[], object], n: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of n calls after a warm-up call (the machine is shared: CPU is what the code
+    costs, wall what a user waits)."""
+    fn()
+    walls, cpus = [], []
+    for _ in range(n):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+_FIRST_SOLVE = (
+    "from pathlib import Path; from model.rollover import first_lift_many, solve_exact; "
+    "from model.vehicle import load_vehicle_toml; v = load_vehicle_toml(Path(%r)); solve_exact(v); first_lift_many([v])"
+)
+
+
+def _first_solve_cpu(cache_dir: str | None, numba: bool = True) -> float:
+    """CPU seconds of a new process that imports the model and solves once (exact and batch): numba's compile of
+    the kernels into an empty cache (cache_dir), or their loading from the checkout's cache (None); numba=False:
+    the same process without numba (the pure-Python formulation)."""
+    import os
+    import resource
+    import subprocess
+    import sys
+
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    code = ("import sys; sys.modules['numba'] = None; " if not numba else "") + _FIRST_SOLVE % str(
+        ROOT / "config" / "vehicles" / "test1.toml"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def compile_cost() -> None:
+    """The compiled kernels' cost to a process: compile once per checkout, then load per process."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        cold = _first_solve_cpu(d)
+    _first_solve_cpu(None)  # the checkout's cache, filled if it was not
+    warm = _first_solve_cpu(None)
+    plain = _first_solve_cpu(None, numba=False)
+    print("| kernels (numba), new process: import, one exact solve, one batch | CPU |")
+    print("|---|---:|")
+    print(f"| empty cache: compile (once per checkout) | {cold:.1f} s |")
+    print(f"| cache filled: import and load (every process that solves) | {warm:.2f} s |")
+    print(f"| without numba (the pure-Python formulation) | {plain:.2f} s |")
+    print()
 
 
 def speed() -> None:
     t1 = _vehicle("test1")
-    exact = _median_ms(lambda: solve_exact(t1), 30)
-    inc = _median_ms(lambda: solve_incremental(t1, 0.1), 30)
+    exact = _medians(lambda: solve_exact(t1), 30)
+    inc = _medians(lambda: solve_incremental(t1, 0.1), 30)
     rng = np.random.default_rng(0)
     vs = [
         t1.with_values(ZS3=t1.ZS3 * (1 + 0.05 * rng.standard_normal()), T3=t1.T3 * (1 + 0.01 * rng.standard_normal()))
         for _ in range(1000)
     ]
-    rate, no_lift = _rate(vs)
-    folds, no_lift_folds = _rate(_fold_set(200))
-    print("| solver (Test #1; arclength continuation, report conventions) | measured | target |")
-    print("|---|---:|---:|")
-    print(f"| exact to instability, default step {DEFAULT_STEP_DEG:g} deg, median | {exact:.1f} ms | <= 5 ms |")
-    print(f"| incremental, step 0.1 deg, median | {inc:.1f} ms | - |")
-    print(f"| batch first wheel lift, 1000 perturbed Test #1 ({no_lift} without a lift) | {rate:.0f} vehicles/s "
-          "| >= 5000 /s |")  # fmt: skip
-    print(f"| batch first wheel lift, 200 perturbed fold regressions ({no_lift_folds} without a lift) "
-          f"| {folds:.0f} vehicles/s | - |")  # fmt: skip
+    fold_set = _fold_set(200)
+    no_lift = int(np.sum(~first_lift_many(vs).converged))
+    no_lift_folds = int(np.sum(~first_lift_many(fold_set).converged))
+    batch = _medians(lambda: first_lift_many(vs), 3)
+    folds = _medians(lambda: first_lift_many(fold_set), 3)
+    print("| solver (Test #1; arclength continuation, report conventions) | wall | CPU | target |")
+    print("|---|---:|---:|---:|")
+    print(f"| exact to instability, default step {DEFAULT_STEP_DEG:g} deg, median of 30 | {1e3 * exact[0]:.1f} ms "
+          f"| {1e3 * exact[1]:.1f} ms | <= 5 ms |")  # fmt: skip
+    print(f"| incremental, step 0.1 deg, median of 30 | {1e3 * inc[0]:.1f} ms | {1e3 * inc[1]:.1f} ms | - |")
+    print(f"| batch first wheel lift, 1000 perturbed Test #1 ({no_lift} without a lift), median of 3 "
+          f"| {1000 / batch[0]:.0f} vehicles/s | {1000 / batch[1]:.0f} vehicles/s | >= 5000 /s |")  # fmt: skip
+    print(f"| batch first wheel lift, 200 perturbed fold regressions ({no_lift_folds} without a lift), median of 3 "
+          f"| {200 / folds[0]:.0f} vehicles/s | {200 / folds[1]:.0f} vehicles/s | - |")  # fmt: skip
     print()
 
 
@@ -136,7 +180,7 @@ def accuracy() -> None:
                 group = rec.group(g)
                 assert group is not None
                 c = _group_cg(rec, group, AnalysisOptions())
-                meas[g] = (c.best.z_over_t, c.best.stderr_z_over_t)
+                meas[g] = (measured_slope(c).value, measured_slope(c).se)  # the station's two-pass slope
                 if g == "trailer":
                     z_app = c.best.z_m
             assert z_app is not None
@@ -187,7 +231,7 @@ def scatter() -> None:
             group = rec.group(g)
             assert group is not None
             c = _group_cg(rec, group, AnalysisOptions())
-            meas[g] = (c.best.z_over_t, c.best.stderr_z_over_t)
+            meas[g] = (measured_slope(c).value, measured_slope(c).se)  # the station's two-pass slope
             if g == "trailer":
                 z_app = c.best.z_m
         zr = _rigid_zs3(truth, z_app)
@@ -212,13 +256,17 @@ def scatter() -> None:
 def analysis_speed() -> None:
     truth = _vehicle("test2")
     rec = simulate_recording(truth, ENTRIES, errors=REALISTIC, seed=11)
-    t0 = time.perf_counter()
-    r = analyse(rec)
-    dt = time.perf_counter() - t0
+    walls, cpus = [], []
+    for _ in range(5):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = analyse(rec)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     lo, hi = r.interval_g
-    print("| whole analysis of one recording | measured | target |")
-    print("|---|---:|---:|")
-    print(f"| CG, estimation, inversion, Monte Carlo ({AnalysisOptions().mc_samples} draws) | {dt:.2f} s | < 2 s |")
+    what = f"CG, estimation, inversion, group consistency, Monte Carlo ({AnalysisOptions().mc_samples} draws), tornado"
+    print("| whole analysis of one recording (Test #2, median of 5) | wall | CPU | target |")
+    print("|---|---:|---:|---:|")
+    print(f"| {what} | {statistics.median(walls):.2f} s | {statistics.median(cpus):.2f} s | <= 1 s |")
     print(
         f"(Test #2: threshold {r.threshold_g:.3f} g, 95% interval {lo:.3f}-{hi:.3f} g, "
         f"+/-{50 * (hi - lo) / r.threshold_g:.1f}%, against the report's +/-22%)"
@@ -228,6 +276,7 @@ def analysis_speed() -> None:
 
 def main() -> None:
     speed()
+    compile_cost()
     accuracy()
     scatter()
     analysis_speed()

@@ -19,6 +19,18 @@ from pathlib import Path
 import canopen
 
 from drivers.canopen_common import HEARTBEAT_TIMEOUT_S, CanopenDevice, Clock, Stamp, describe_emcy
+from drivers.cia402 import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE_OPERATION,
+    CW_FAULT_RESET,
+    CW_QUICK_STOP,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    SW_INTERNAL_LIMIT,
+    Cia402State,
+    is_fault,
+    state_from_statusword,
+)
 from drivers.errors import ConfigurationError, DeviceFault, DeviceTimeout
 
 logger = logging.getLogger(__name__)
@@ -27,27 +39,8 @@ DEFAULT_NODE_ID = 5
 DEFAULT_EDS = str(Path(__file__).resolve().parent.parent / "config" / "eds" / "jack_drive.eds")
 UM = 1e-6  # m per drive position/velocity unit
 PROFILE_VELOCITY_MODE = 3
+REST_VELOCITY_M_S = 0.0005  # |velocity actual| that counts as at rest, m/s (the deck then moves ~0.015 deg/s)
 
-# Controlword commands (CiA 402 table, bits 0-3 and 7).
-CW_SHUTDOWN = 0x06
-CW_SWITCH_ON = 0x07
-CW_ENABLE_OPERATION = 0x0F
-CW_DISABLE_VOLTAGE = 0x00
-CW_QUICK_STOP = 0x02
-CW_FAULT_RESET = 0x80
-
-# Statusword (mask, value) -> state name, checked in order.
-STATUSWORD_STATES: tuple[tuple[int, int, str], ...] = (
-    (0x4F, 0x00, "NOT READY TO SWITCH ON"),
-    (0x4F, 0x40, "SWITCH ON DISABLED"),
-    (0x6F, 0x21, "READY TO SWITCH ON"),
-    (0x6F, 0x23, "SWITCHED ON"),
-    (0x6F, 0x27, "OPERATION ENABLED"),
-    (0x6F, 0x07, "QUICK STOP ACTIVE"),
-    (0x4F, 0x0F, "FAULT REACTION ACTIVE"),
-    (0x4F, 0x08, "FAULT"),
-)
-SW_INTERNAL_LIMIT = 1 << 11
 DI_LOWER_LIMIT = 1 << 0
 DI_UPPER_LIMIT = 1 << 1
 
@@ -63,20 +56,12 @@ def consumer_entry(node_id: int, timeout_ms: int) -> int:
     return ((node_id & 0x7F) << 16) | (timeout_ms & 0xFFFF)
 
 
-def state_from_statusword(statusword: int) -> str:
-    """The CiA 402 state name of a statusword."""
-    for mask, value, name in STATUSWORD_STATES:
-        if statusword & mask == value:
-            return name
-    return "UNKNOWN"
-
-
 @dataclass(frozen=True)
 class DriveStatus:
     """One drive status sample: jack stroke position in m, velocity in m/s, limit switches, stamps."""
 
     statusword: int
-    state: str
+    state: Cia402State
     position_m: float
     velocity_m_s: float
     lower_limit: bool
@@ -86,7 +71,7 @@ class DriveStatus:
 
     @property
     def fault(self) -> bool:
-        return self.state in ("FAULT", "FAULT REACTION ACTIVE")
+        return is_fault(self.state)
 
 
 StatusListener = Callable[[DriveStatus], None]
@@ -164,10 +149,6 @@ class JackDrive(CanopenDevice):
             self._master_hb_on = True
             self._send_master_heartbeat()
 
-    @property
-    def master_heartbeat_on(self) -> bool:
-        return self._master_hb_on
-
     def _unsubscribe(self) -> None:
         self._master_hb_on = False
         super()._unsubscribe()
@@ -196,7 +177,7 @@ class JackDrive(CanopenDevice):
             self._statusword = sw
             self._position_raw = pos
             self._cond.notify_all()
-        fault = state in ("FAULT", "FAULT REACTION ACTIVE")
+        fault = is_fault(state)
         if fault and not self._was_fault:
             self._fault = True
             self._report("fault", DeviceFault("drive", f"drive in {state}", "clear the cause, then fault reset"))
@@ -235,10 +216,10 @@ class JackDrive(CanopenDevice):
         return self._status
 
     @property
-    def state(self) -> str:
-        """The CiA 402 state name from the latest statusword ("UNKNOWN" before the first)."""
+    def state(self) -> Cia402State:
+        """The CiA 402 state from the latest statusword (``UNKNOWN`` before the first)."""
         sw = self._statusword
-        return "UNKNOWN" if sw is None else state_from_statusword(sw)
+        return Cia402State.UNKNOWN if sw is None else state_from_statusword(sw)
 
     # ---- commands ------------------------------------------------------------------------------------------
     def _send(self, controlword: int, target_raw: int | None = None) -> None:
@@ -248,13 +229,13 @@ class JackDrive(CanopenDevice):
         self._sent.append((controlword, self._target_raw))
         self.network.send_message(0x200 + self.node_id, _RPDO1.pack(controlword, self._target_raw))
 
-    def _wait_state(self, wanted: tuple[str, ...], step: str) -> None:
+    def _wait_state(self, wanted: tuple[Cia402State, ...], step: str) -> None:
         end = self.clock.now_s() + self.state_timeout_s
         with self._cond:
             while self._statusword is None or state_from_statusword(self._statusword) not in wanted:
                 if self.clock.now_s() > end:
                     got = self.state
-                    if got in ("FAULT", "FAULT REACTION ACTIVE"):
+                    if is_fault(got):
                         raise DeviceFault("drive", f"{step}: drive is in {got}", "clear the cause, then fault reset")
                     raise DeviceTimeout(
                         "drive", f"{step}: expected {' or '.join(wanted)}, drive stays in {got}", "check the drive"
@@ -266,14 +247,14 @@ class JackDrive(CanopenDevice):
 
         Target velocity is 0 throughout. Raise ``DeviceFault`` if the drive is in FAULT (fault_reset first).
         """
-        if self.state in ("FAULT", "FAULT REACTION ACTIVE"):
+        if is_fault(self.state):
             raise DeviceFault("drive", f"cannot enable: drive is in {self.state}", "fault reset first")
         self._send(CW_SHUTDOWN, 0)
-        self._wait_state(("READY TO SWITCH ON",), "shutdown")
+        self._wait_state((Cia402State.READY_TO_SWITCH_ON,), "shutdown")
         self._send(CW_SWITCH_ON, 0)
-        self._wait_state(("SWITCHED ON",), "switch on")
+        self._wait_state((Cia402State.SWITCHED_ON,), "switch on")
         self._send(CW_ENABLE_OPERATION, 0)
-        self._wait_state(("OPERATION ENABLED",), "enable operation")
+        self._wait_state((Cia402State.OPERATION_ENABLED,), "enable operation")
 
     def set_velocity(self, jack_m_s: float) -> None:
         """Command jack velocity in m/s (|v| <= max_velocity_m_s; positive raises the deck)."""
@@ -281,7 +262,7 @@ class JackDrive(CanopenDevice):
             raise ConfigurationError(
                 "drive", f"jack velocity {jack_m_s:.4f} m/s exceeds the limit {self.max_velocity_m_s:.4f} m/s"
             )
-        if self.state != "OPERATION ENABLED":
+        if self.state is not Cia402State.OPERATION_ENABLED:
             raise DeviceFault("drive", f"cannot move: drive is in {self.state}", "enable the drive first")
         self._send(CW_ENABLE_OPERATION, round(jack_m_s / UM))
 
@@ -297,11 +278,28 @@ class JackDrive(CanopenDevice):
         """Disable voltage 0x00 (motor unpowered, brake applied)."""
         self._send(CW_DISABLE_VOLTAGE, 0)
 
+    def wait_at_rest(self, timeout_s: float, rest_m_s: float = REST_VELOCITY_M_S) -> None:
+        """Wait until a status sample shows the drive not driving (any state but OPERATION ENABLED: a quick
+        stop taken) and |velocity actual| <= ``rest_m_s`` (m/s). At most ``timeout_s`` of the drive's clock;
+        raises ``DeviceTimeout`` saying what it last saw."""
+        end, rest = self.clock.now_s() + timeout_s, rest_m_s
+        with self._cond:
+            while True:
+                st = self._status
+                if st is not None and st.state is not Cia402State.OPERATION_ENABLED and abs(st.velocity_m_s) <= rest:
+                    return
+                if self.clock.now_s() > end:
+                    seen = "no status" if st is None else f"{st.state}, {st.velocity_m_s * 1000:+.1f} mm/s"
+                    raise DeviceTimeout(
+                        "drive", f"the jacks are not at rest {timeout_s:.1f} s after the quick stop ({seen})"
+                    )
+                self._cond.wait(0.002)
+
     def fault_reset(self) -> None:
         """Fault reset: controlword bit 7 rising edge (0x00 then 0x80), wait for SWITCH ON DISABLED, then 0x00."""
         self._send(CW_DISABLE_VOLTAGE, 0)
         self._send(CW_FAULT_RESET, 0)
-        self._wait_state(("SWITCH ON DISABLED",), "fault reset")
+        self._wait_state((Cia402State.SWITCH_ON_DISABLED,), "fault reset")
         self._send(CW_DISABLE_VOLTAGE, 0)
         self._fault = False
         self._was_fault = False

@@ -277,14 +277,6 @@ class DecodedAxle:
         return self.right[-1].centre_m
 
     @property
-    def outer_left_m(self) -> float:
-        return self.left[0].centre_m
-
-    @property
-    def outer_right_m(self) -> float:
-        return self.right[0].centre_m
-
-    @property
     def inner_half_track_m(self) -> float:
         """Half distance between the inner tyre centres: the roll model's T, m."""
         return (self.inner_right_m - self.inner_left_m) / 2

@@ -142,14 +142,13 @@ def closed_to_image(closed: frozenset[int] | set[int], n_bytes: int) -> bytearra
 
 
 EventListener = Callable[[SwitchEvent], None]
-ContactListener = Callable[[Contact], None]
 
 
 class SwitchStrip(CanopenDevice):
     """The switch strip: switch events, tyre contacts, decoded axles, health.
 
-    Listeners run on the canopen receive thread: keep them cheap. ``drain_events()`` and ``drain_contacts()``
-    hand the same data to a polling reader.
+    Listeners run on the canopen receive thread: keep them cheap. ``drain_events()`` hands the same events to a
+    polling reader.
     """
 
     def __init__(
@@ -192,10 +191,8 @@ class SwitchStrip(CanopenDevice):
         self._emitted_any = False
         self._stuck_reported: frozenset[int] = frozenset()
         self._events: deque[SwitchEvent] = deque(maxlen=EVENT_HISTORY)
-        self._contacts: deque[Contact] = deque(maxlen=EVENT_HISTORY)
         self._all_contacts: list[Contact] = []
         self._event_listeners: list[EventListener] = []
-        self._contact_listeners: list[ContactListener] = []
         self._by_cob = {p.cob_id: p for p in self._layouts}
         for p in self._layouts:
             self._subscribe(p.cob_id, self._on_tpdo)
@@ -323,13 +320,7 @@ class SwitchStrip(CanopenDevice):
                 logger.exception("strip event listener failed")
 
     def _emit_contact(self, c: Contact) -> None:
-        self._contacts.append(c)
         self._all_contacts.append(c)
-        for cb in list(self._contact_listeners):
-            try:
-                cb(c)
-            except Exception:  # noqa: BLE001 - never kill the canopen thread
-                logger.exception("strip contact listener failed")
 
     def _supervise(self) -> None:
         last = self._last_image_host_s
@@ -352,22 +343,11 @@ class SwitchStrip(CanopenDevice):
         """``callback(event)`` on every change of the closed set (canopen thread)."""
         self._event_listeners.append(callback)
 
-    def add_contact_listener(self, callback: ContactListener) -> None:
-        """``callback(contact)`` when a tyre leaves the strip (canopen thread)."""
-        self._contact_listeners.append(callback)
-
     def drain_events(self) -> list[SwitchEvent]:
         """Events since the last drain, oldest first."""
         out: list[SwitchEvent] = []
         while self._events:
             out.append(self._events.popleft())
-        return out
-
-    def drain_contacts(self) -> list[Contact]:
-        """Contacts completed since the last drain, oldest first."""
-        out: list[Contact] = []
-        while self._contacts:
-            out.append(self._contacts.popleft())
         return out
 
     @property
@@ -390,7 +370,6 @@ class SwitchStrip(CanopenDevice):
         """Forget the contacts (start of a new inspection)."""
         with self._rx_lock:
             self._all_contacts.clear()
-            self._contacts.clear()
 
     def decode(
         self, *, speed_mps: float | None = None, contact_length_m: float = DEFAULT_CONTACT_LENGTH_M

@@ -31,6 +31,7 @@ from .rollover import first_lift_many
 from .tilt import _repeat, tilt_loads_arrays
 from .units import DEG
 from .vehicle import SpringTable, Vehicle, VehicleError
+from .verdict import Verdict
 
 Array = NDArray[np.float64]
 TILTED_GROUPS = ("tractor_rear", "trailer")
@@ -72,6 +73,7 @@ class AnalysisOptions:
     trailer_tare_sprung_kg: float = 5500.0  # empty trailer sprung mass, for the load-height equivalent
     invert: bool = True  # False: give the apparent height to the model (the report's way), for comparison
     conventions: str | None = None  # the roll model's (model.rollmodel.CONVENTIONS); None: the recording's, else report
+    tornado: bool = True  # False: no tornado list, worst case or what would pass (many-trial studies: 3x faster)
 
 
 class AnalysisError(UserInputError):
@@ -174,7 +176,7 @@ class TornadoItem:
 class AnalysisResult:
     assessed: bool
     reason: str | None
-    verdict: str  # PASS | FAIL | REFER | NOT_ASSESSED
+    verdict: Verdict  # PASS | FAIL | REFER | NOT_ASSESSED
     vehicle_class: str
     limit: Threshold
     threshold_g: float = math.nan
@@ -241,7 +243,7 @@ class AnalysisResult:
         return {
             "assessed": self.assessed,
             "reason": self.reason,
-            "verdict": self.verdict,
+            "verdict": self.verdict.value,
             "vehicle_class": self.vehicle_class,
             "limit_g": self.limit.limit_g,
             "limit_source": self.limit.source,
@@ -354,18 +356,18 @@ def recording_options(recording: Recording, options: AnalysisOptions | None = No
         raise AnalysisError(f"station.model.conventions: {exc}") from None
 
 
-def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "interval") -> str:
+def verdict_for(interval: tuple[float, float], limit_g: float, policy: str = "interval") -> Verdict:
     """PASS when the lower bound reaches the limit, FAIL when the upper bound is below it, else REFER."""
     lo, hi = interval
     if policy == "interval":
         if lo >= limit_g:
-            return "PASS"
+            return Verdict.PASS
         if hi < limit_g:
-            return "FAIL"
-        return "REFER"
+            return Verdict.FAIL
+        return Verdict.REFER
     if policy == "point":
         mid = 0.5 * (lo + hi)
-        return "PASS" if mid >= limit_g else "FAIL"
+        return Verdict.PASS if mid >= limit_g else Verdict.FAIL
     raise AnalysisError(f"unknown verdict policy {policy!r}: use 'interval' or 'point'")
 
 
@@ -578,7 +580,7 @@ def _inconsistency_note(c: Consistency, single_z: Mapping[str, float]) -> str:
     heights = ", ".join(f"{k.replace('_', ' ')} {z:.2f} m" for k, z in single_z.items())
     text = (
         f"the tilted groups disagree (chi-square {c.chi2:.1f} on 1 degree of freedom): each group's own trailer CG"
-        f" height is {heights}; the interval is widened x{c.scale:.1f}"
+        f" height is {heights}; the interval is widened x{c.scale:.1f} and spans each group's own threshold"
     )
     if c.suspect is not None and c.suspect_change_rel is not None:
         text += (
@@ -601,13 +603,18 @@ def _uncertain_parameters(est: EstimatedVehicle) -> list[tuple[str, float]]:
     return out
 
 
-def _apply(v: Vehicle, changes: Mapping[str, float]) -> Vehicle:
-    """The vehicle with relative changes {field: epsilon} (spring tables: force x (1 + eps))."""
+def _changed(v: Vehicle, changes: Mapping[str, float]) -> dict[str, Any]:
+    """The fields of `v` with relative changes {field: epsilon} (spring tables: force x (1 + eps))."""
     kw: dict[str, Any] = {}
     for k, e in changes.items():
         x = getattr(v, k)
         kw[k] = x.scaled(1.0 + e) if isinstance(x, SpringTable) else x * (1.0 + e)
-    return v.with_values(**kw)
+    return kw
+
+
+def _apply(v: Vehicle, changes: Mapping[str, float]) -> Vehicle:
+    """The vehicle with relative changes {field: epsilon} (spring tables: force x (1 + eps))."""
+    return v.with_values(**_changed(v, changes))
 
 
 def _slope_sensitivities(
@@ -648,9 +655,10 @@ def _draw_vehicles(
     else:
         dz = rng.standard_normal(n) * zs3_sigma_rel * opts.sigma_per_precision * v.ZS3
     for i in range(n):
-        try:
-            vi = _apply(v, {name: float(eps[i, j]) for j, (name, _) in enumerate(params)})
-            vi = vi.with_values(ZS3=max(v.ZS3 + float(dz[i]), vi.HR3 + 0.02))
+        kw = _changed(v, {name: float(eps[i, j]) for j, (name, _) in enumerate(params)})
+        kw["ZS3"] = max(v.ZS3 + float(dz[i]), kw.get("HR3", v.HR3) + 0.02)
+        try:  # one validated vehicle a draw (its construction is most of the draws' cost)
+            vi = v.with_values(**kw)
         except VehicleError:
             continue
         out.append(vi)
@@ -666,6 +674,7 @@ class Interval:
     interval_g: tuple[float, float]
     mc_thresholds: Array
     inversion: _Inversion
+    consistency: Consistency | None = None  # the groups' agreement (None: one group)
 
 
 def threshold_interval(
@@ -678,16 +687,55 @@ def threshold_interval(
 ) -> Interval:
     """Invert ZS3 from the measured slopes, then the Monte Carlo interval of the threshold (the core of `analyse`,
     exposed so the coverage of the interval can be tested on many simulated vehicles)."""
+    return threshold_intervals(vehicle, params, [measured], thetas, opts, rng)[0]
+
+
+def threshold_intervals(
+    vehicle: Vehicle,
+    params: Sequence[tuple[str, float]],
+    measured: Sequence[Mapping[str, tuple[float, float]]],
+    thetas: Array,
+    opts: AnalysisOptions,
+    rng: np.random.Generator,
+) -> list[Interval]:
+    """`threshold_interval` for many sets of measured slopes, as `analyse` treats them (the groups' consistency
+    test, the Birge scaling and, when they disagree, the span of each group's own threshold), with one batch solve
+    for all their draws: the batch solver's cost per call is nearly fixed up to hundreds of vehicles."""
     cv = opts.conventions
-    inv = invert_zs3(vehicle, measured, thetas, opts.slope_systematic_rel, cv)
-    v = vehicle.with_values(ZS3=inv.zs3)
-    sens = _slope_sensitivities(v, params, thetas, conventions=cv)
-    draws = _draw_vehicles(v, params, inv, sens, opts.mc_samples, opts, rng, 0.0)
-    a = first_lift_many([v, *draws], conventions=cv).ay_g
-    mc = a[1:][np.isfinite(a[1:])]
+    parts: list[tuple[Vehicle, _Inversion, Consistency | None, int, int]] = []
+    batch: list[Vehicle] = []
+    for meas in measured:
+        inv = invert_zs3(vehicle, meas, thetas, opts.slope_systematic_rel, cv)
+        v = vehicle.with_values(ZS3=inv.zs3)
+        sens = _slope_sensitivities(v, params, thetas, conventions=cv)
+        cons = None
+        singles: list[Vehicle] = []
+        if len(inv.groups_used) == 2:
+            cons = group_consistency(inv, model_slopes([v], thetas, cv)[0], params, sens, opts)
+            if not cons.consistent:
+                inv = replace(inv, slopes_sigma=inv.slopes_sigma * cons.scale)
+                for g in TILTED_GROUPS:
+                    z = invert_zs3(v, {g: meas[g]}, thetas, opts.slope_systematic_rel, cv).zs3
+                    singles.append(v.with_values(ZS3=max(z, v.HR3 + 0.02)))
+        draws = _draw_vehicles(v, params, inv, sens, opts.mc_samples, opts, rng, 0.0)
+        parts.append((v, inv, cons, len(draws), len(singles)))
+        batch += [v, *draws, *singles]
+    a_all = first_lift_many(batch, conventions=cv).ay_g
     alpha = (1.0 - opts.confidence) / 2.0
-    lo, hi = np.quantile(mc, [alpha, 1.0 - alpha])
-    return Interval(v, float(a[0]), (float(lo), float(hi)), mc, inv)
+    out: list[Interval] = []
+    o = 0
+    for v, inv, cons, n_draws, n_single in parts:
+        a = a_all[o : o + 1 + n_draws + n_single]
+        o += len(a)
+        mc = a[1 : 1 + n_draws]
+        mc = mc[np.isfinite(mc)]
+        lo, hi = (float(x) for x in np.quantile(mc, [alpha, 1.0 - alpha]))
+        single_a = a[1 + n_draws :]
+        single_a = single_a[np.isfinite(single_a)]
+        if single_a.size:
+            lo, hi = min(lo, float(single_a.min())), max(hi, float(single_a.max()))
+        out.append(Interval(v, float(a[0]), (lo, hi), mc, inv, cons))
+    return out
 
 
 # --- the whole analysis --------------------------------------------------------------------------
@@ -695,7 +743,7 @@ def threshold_interval(
 
 def not_assessed(reason: str, vehicle_class: str, limit: Threshold, **kw: Any) -> AnalysisResult:
     return AnalysisResult(
-        assessed=False, reason=reason, verdict="NOT_ASSESSED", vehicle_class=vehicle_class, limit=limit, **kw
+        assessed=False, reason=reason, verdict=Verdict.NOT_ASSESSED, vehicle_class=vehicle_class, limit=limit, **kw
     )
 
 
@@ -824,7 +872,7 @@ def analyse(
     draws = _draw_vehicles(vehicle, params, inv, sens, opts.mc_samples, opts, rng, zs3_prec)
     tornado_v: list[Vehicle] = []
     tornado_meta: list[tuple[str, float]] = []
-    for name, prec in params:
+    for name, prec in params if opts.tornado else ():
         for sgn in (-1.0, 1.0):
             try:
                 vt = _apply(vehicle, {name: sgn * prec})
@@ -840,10 +888,13 @@ def analyse(
             tornado_v.append(vt)
         tornado_meta.append((name, prec))
     zs3_tornado_prec = (1.96 * inv.se / inv.zs3) if inv is not None else zs3_prec
-    for sgn in (-1.0, 1.0):
-        tornado_v.append(vehicle.with_values(ZS3=max(vehicle.ZS3 * (1 + sgn * zs3_tornado_prec), vehicle.HR3 + 0.02)))
-    tornado_meta.append(("ZS3", zs3_tornado_prec))
-    zgrid = np.linspace(max(vehicle.HR3 + 0.05, 0.5 * vehicle.ZS3), 1.5 * vehicle.ZS3, 24)
+    if opts.tornado:
+        for sgn in (-1.0, 1.0):
+            tornado_v.append(
+                vehicle.with_values(ZS3=max(vehicle.ZS3 * (1 + sgn * zs3_tornado_prec), vehicle.HR3 + 0.02))
+            )
+        tornado_meta.append(("ZS3", zs3_tornado_prec))
+    zgrid = np.linspace(max(vehicle.HR3 + 0.05, 0.5 * vehicle.ZS3), 1.5 * vehicle.ZS3, 24 if opts.tornado else 0)
     grid_v = [vehicle.with_values(ZS3=float(z)) for z in zgrid]
     single_v = [vehicle.with_values(ZS3=max(z, vehicle.HR3 + 0.02)) for z in single_z.values()]
     batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v, *single_v]
@@ -895,7 +946,7 @@ def analyse(
         notes.append("the roll model reaches no wheel lift at the +/- precision of " + ", ".join(unsolved_t))
     # an interval that leaves out more than 5% of the draws is not a 95% interval: refer instead of deciding
     trusted = mc.size >= 20 and unsolved <= 0.05 * len(draws)
-    verdict = verdict_for(interval, limit.limit_g, opts.policy) if trusted else "REFER"
+    verdict = verdict_for(interval, limit.limit_g, opts.policy) if trusted else Verdict.REFER
     if consistency is not None:
         consistency = replace(consistency, single_thresholds_g=single_a)
         if not consistency.consistent:
@@ -903,8 +954,10 @@ def analyse(
             finite = [x for x in single_a if math.isfinite(x)]
             lo_span = min([interval[0], *finite])
             hi_span = max([interval[1], *finite])
-            if verdict != "REFER" and lo_span < limit.limit_g <= hi_span:
-                verdict = "REFER"
+            # each group's own reading is a possible truth (a wrong entry biases the joint fit): the interval spans them
+            interval = (lo_span, hi_span)
+            if verdict is not Verdict.REFER and lo_span < limit.limit_g <= hi_span:
+                verdict = Verdict.REFER
                 notes.append(
                     "REFER: with the tilted groups in disagreement the verdict depends on which group is believed"
                     f" ({', '.join(f'{x:.3f} g' for x in finite)} from each group's own CG height)"
@@ -983,11 +1036,6 @@ def _describe(name: str, rule: str) -> str:
     return _DESCRIPTIONS.get(name, rule)
 
 
-def replay_vehicle_truth(recording: Recording) -> dict[str, Any] | None:
-    """The simulated scenario's truth, if the recording carries one (training and tests)."""
-    return recording.truth
-
-
 __all__ = [
     "AnalysisError",
     "AnalysisOptions",
@@ -1003,5 +1051,6 @@ __all__ = [
     "not_assessed",
     "verdict_for",
     "threshold_interval",
+    "threshold_intervals",
     "Interval",
 ]

@@ -21,6 +21,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from .rollmodel import kernel
+
 Array = NDArray[np.float64]
 
 ARC_WEIGHT_A = 0.1  # 1 g of lateral acceleration counts as 0.1 rad of arclength
@@ -68,13 +70,46 @@ def newton_augmented(
     return x, ok
 
 
+class LinearRow:
+    """The extra equation c . x = target: value and gradient at x."""
+
+    axle = -1
+
+    def __init__(self, c: Array, target: float):
+        self.c, self.target = c, target
+
+    def __call__(self, x: Array) -> tuple[float, Array]:
+        return float(self.c @ x) - self.target, self.c
+
+
+class MarginRow:
+    """The extra equation "lift margin of axle i = 0" of `system`: value and gradient at x."""
+
+    c = None
+    target = 0.0
+
+    def __init__(self, system: PathSystem, i: int):
+        self.system, self.axle = system, i
+
+    def __call__(self, x: Array) -> tuple[float, Array]:
+        return self.system.lift_margins(x)[self.axle], self.system.margin_gradient(x, self.axle)
+
+
 def newton_augmented_j(
     system: PathSystem,
     x: Array,
     extra: Callable[[Array], tuple[float, Array]],
     max_iter: int = 30,
 ) -> tuple[Array, bool, Array]:
-    """newton_augmented, also returning the equations' Jacobian (15,16) at the result."""
+    """newton_augmented, also returning the equations' Jacobian (15,16) at the result (by the system's compiled
+    kernel, `newton_extra`, where it has one and the extra row is one it knows)."""
+    fast = getattr(system, "newton_extra", None)
+    if fast is not None and (
+        isinstance(extra, LinearRow) or (isinstance(extra, MarginRow) and extra.system is system)
+    ):
+        res = fast(x, extra.c, extra.target, extra.axle, max_iter)
+        if res is not None:
+            return res  # type: ignore[no-any-return]
     x = x.copy()
 
     sc = system.scale
@@ -129,6 +164,12 @@ def newton_augmented_j(
 
 def tangent(J: Array, prev: Array, w: Array) -> Array:
     """Unit tangent of the path in scaled variables (x * w), oriented along `prev` (scaled)."""
+    k = kernel()
+    if k is not None:
+        tk, ok, _ = k.tangent(np.ascontiguousarray(J, dtype=float), np.ascontiguousarray(prev, dtype=float), w)
+        if not ok:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return tk  # type: ignore[no-any-return]
     A = np.vstack([J / w, prev])
     b = np.zeros(N_X)
     b[-1] = 1.0
@@ -136,10 +177,25 @@ def tangent(J: Array, prev: Array, w: Array) -> Array:
     return t / float(np.linalg.norm(t))
 
 
+def oriented_tangent(J: Array, prev: Array, w: Array, orient: float) -> Array:
+    """tangent(J, prev, w) turned to keep the orientation `orient` (the sign of det [J / w; t])."""
+    k = kernel()
+    if k is not None:  # one factorisation gives both (kernel.tangent)
+        tk, ok, sgn = k.tangent(np.ascontiguousarray(J, dtype=float), np.ascontiguousarray(prev, dtype=float), w)
+        if not ok:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return tk * (orient * sgn)  # type: ignore[no-any-return]
+    t = tangent(J, prev, w)
+    return t * orient * orientation(J, t, w)
+
+
 def orientation(J: Array, t: Array, w: Array) -> float:
     """Sign of det [J / w; t]: the path's orientation, which the tangent keeps through folds and through the corners
     of the piecewise laws alike (where the Jacobian jumps and the path may turn by more than 90 degrees, so that the
     tangent's agreement with the previous one no longer tells forward from back)."""
+    k = kernel()
+    if k is not None:
+        return float(k.orientation(np.ascontiguousarray(J, dtype=float), np.ascontiguousarray(t, dtype=float), w))
     return 1.0 if float(np.linalg.det(np.vstack([J / w, t]))) >= 0.0 else -1.0
 
 
@@ -180,12 +236,7 @@ class Follower:
 
     def _corrector(self, x_from: Array, t: Array, sigma: float, guess: Array) -> tuple[Array, bool, Array]:
         c = t * self.w
-        target = float(c @ x_from) + sigma
-
-        def plane(xx: Array) -> tuple[float, Array]:
-            return float(c @ xx) - target, c
-
-        return newton_augmented_j(self.sys, guess, plane, CORRECTOR_ITER)
+        return newton_augmented_j(self.sys, guess, LinearRow(c, float(c @ x_from) + sigma), CORRECTOR_ITER)
 
     def advance(self) -> PathPoint | None:
         """One accepted step (halving it on failure); None when the path ends (no equilibrium beyond)."""
@@ -200,8 +251,7 @@ class Follower:
                 ok = self.ds <= self.ds0 * MIN_STEP_FRACTION
             if ok:
                 try:
-                    t = tangent(J, pt.t, self.w)
-                    t = t * self.orient * orientation(J, t, self.w)
+                    t = oriented_tangent(J, pt.t, self.w, self.orient)
                 except np.linalg.LinAlgError:
                     t = pt.t
                 # the step must progress along the path's own direction at its end; a chord against the new
@@ -333,24 +383,44 @@ def dips_many(m0: Array, m1: Array, d0: Array, d1: Array) -> NDArray[np.bool_]:
     return out
 
 
+def _slope(system: PathSystem, x: Array, i: int, v: Array) -> float:
+    """margin_gradient(x, i) . v."""
+    fast = getattr(system, "margin_slope", None)
+    if fast is not None:
+        return float(fast(x, i, v))
+    return float(system.margin_gradient(x, i) @ v)
+
+
+def _may_dip(
+    system: PathSystem, axles: list[int], m0: list[float], m1: list[float], p0: PathPoint, p1: PathPoint, w: Array,
+    ds: float,
+) -> bool:  # fmt: skip
+    """`dips` for any of `axles` over the step p0 -> p1 (ds long); the end slope first: it is rarely rising."""
+    v0: Array | None = None
+    v1 = p1.t / w
+    for i in axles:
+        if not (m0[i] > 0 and m1[i] > 0):
+            continue
+        d1 = _slope(system, p1.x, i, v1) * ds
+        if not d1 > 0:
+            continue
+        if v0 is None:
+            v0 = p0.t / w
+        if dips(m0[i], m1[i], _slope(system, p0.x, i, v0) * ds, d1):
+            return True
+    return False
+
+
 def margin_fn(system: PathSystem, i: int) -> Callable[[Array], tuple[float, Array]]:
     """Axle i's lift margin and its gradient, as a function of x."""
-
-    def f(x: Array) -> tuple[float, Array]:
-        return system.lift_margins(x)[i], system.margin_gradient(x, i)
-
-    return f
+    return MarginRow(system, i)
 
 
 def level_fn(index: int, value: float) -> Callable[[Array], tuple[float, Array]]:
     """x[index] - value and its gradient."""
     g = np.zeros(N_X)
     g[index] = 1.0
-
-    def f(x: Array) -> tuple[float, Array]:
-        return float(x[index]) - value, g
-
-    return f
+    return LinearRow(g, value)
 
 
 def equilibrium_path(
@@ -411,16 +481,7 @@ def equilibrium_path(
         if (
             not stuck
             and ds > fol.ds0 * MIN_STEP_FRACTION
-            and any(
-                i not in lifted
-                and dips(
-                    m_old[i],
-                    m_new[i],
-                    float(system.margin_gradient(prev.x, i) @ (p0.t / fol.w)) * ds,
-                    float(system.margin_gradient(new.x, i) @ (new.t / fol.w)) * ds,
-                )
-                for i in range(3)
-            )
+            and _may_dip(system, [i for i in range(3) if i not in lifted], m_old, m_new, p0, new, fol.w, ds)
         ):
             fol.point, fol.ds = p0, 0.5 * ds  # the margin may touch zero inside the step: look closer
             continue

@@ -22,6 +22,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from .entry_ranges import SPRING_SPACING_M
 from .inputs import UserInputError
 from .precision import Precision, load_precisions
 from .recording import GroupRecord, OperatorEntries, entries_from_mapping
@@ -501,9 +502,10 @@ def _spacing(
 ) -> None:
     taped = entries.spring_spacing_m.get(group)
     if taped is not None:
-        if not (isinstance(taped, (int, float)) and 0.3 < taped < 2.0):
+        if taped not in SPRING_SPACING_M:
             raise EstimationError(
-                f"{group.replace('_', ' ')} spring spacing {taped!r} m is not plausible: tape it centre to centre in m",
+                f"{group.replace('_', ' ')} spring spacing {taped!r} m is not plausible ({SPRING_SPACING_M.text}):"
+                " tape it centre to centre in m",
                 f"S{i}",
             )
         v[f"S{i}"] = b.put(f"S{i}", taped / 2.0, "m", "operator", "3.5", f"taped {taped:g} m / 2", "S_taped")

@@ -124,17 +124,6 @@ def number(
     return v
 
 
-def whole_number(
-    x: Any, where: str, error: ErrorFactory = UserInputError, *, lo: int | None = None, hi: int | None = None
-) -> int:
-    """`x` as an int within [lo, hi]; booleans and floats are refused."""
-    if isinstance(x, bool) or not isinstance(x, int):
-        _raise(error, f"{where}: expected a whole number{_in(lo, hi, '')}, got {_show(x)}")
-    if (lo is not None and x < lo) or (hi is not None and x > hi):
-        _raise(error, f"{where} = {_show(x)} is outside{_in(lo, hi, '')}")
-    return x
-
-
 def _in(lo: float | None, hi: float | None, unit: str) -> str:
     u = f" {unit}" if unit else ""
     if lo is not None and hi is not None:

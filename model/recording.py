@@ -15,6 +15,15 @@ from typing import Any
 
 import numpy as np
 
+from .entry_ranges import (
+    AXLE_RATING_KG,
+    FIFTH_WHEEL_AHEAD_M,
+    FRONT_AXLE_CAPACITY_KG,
+    LEAF_RANGES,
+    SPRING_SPACING_M,
+    TRACTOR_WHEELBASE_M,
+    EntryRange,
+)
 from .inputs import ErrorFactory, UserInputError, number, parse_json, plain_text, read_text
 
 FORMAT_NAME = "tiltdeck-recording"
@@ -152,13 +161,11 @@ INNER_HALF_TRACK_RANGE_M = (0.2, 1.5)
 DUAL_SPACING_RANGE_M = (0.0, 0.6)
 AXLE_SPACING_RANGE_M = (0.0, 30.0)
 GROUP_LOAD_RANGE_N = (-1.0e4, 1.0e6)  # one side of one group at zero tilt, tare removed
-SPRING_SPACING_RANGE_M = (0.2, 2.6)
-AXLE_RATING_RANGE_KG = (500.0, 20_000.0)
-LEAF_KEYS = ("length_m", "width_m", "thickness_m", "leaves", "full_length_leaves")
-OPTIONAL_LENGTHS_M = {"fifth_wheel_ahead_m": (-2.0, 5.0), "tractor_wheelbase_m": (1.5, 10.0)}
+# the operator's entries are checked against the one table of entry ranges (model.entry_ranges)
+LEAF_KEYS = tuple(LEAF_RANGES)  # length_m, width_m, thickness_m, leaves, full_length_leaves
 _CHECKED_ENTRIES = frozenset(
     {"tyres", "suspensions", "spring_spacing_m", "axle_rating_kg", "front_axle_capacity_kg", "spring_curves"}
-    | {"leaf_springs", "tractor_size", "trailer_width", "known_values", *OPTIONAL_LENGTHS_M}
+    | {"leaf_springs", "tractor_size", "trailer_width", "known_values", "fifth_wheel_ahead_m", "tractor_wheelbase_m"}
 )
 
 
@@ -251,7 +258,7 @@ def _str_dict(x: Any, where: str, keys: Sequence[str], error: ErrorFactory) -> d
 
 
 def _num_dict(
-    x: Any, where: str, keys: Sequence[str], error: ErrorFactory, rng: tuple[float, float], unit: str
+    x: Any, where: str, keys: Sequence[str], error: ErrorFactory, rng: EntryRange
 ) -> dict[str, float]:
     if not isinstance(x, Mapping):
         raise error(f"{where}: expected a table keyed by group ({', '.join(keys)})")
@@ -259,13 +266,8 @@ def _num_dict(
     for g, v in x.items():
         if g not in keys:
             raise error(f"{where}: unknown group {_short(g)}; use {', '.join(keys)}")
-        out[g] = number(v, f"{where}.{g}", error, lo=rng[0], hi=rng[1], unit=unit)
+        out[g] = rng.check(v, f"{where}.{g}", error)
     return out
-
-
-# the fifth wheel sits from a little behind to well ahead of the tandem centre; tractor wheelbases of 2.5-7 m
-FIFTH_WHEEL_AHEAD_RANGE_M = (-0.5, 1.5)
-WHEELBASE_RANGE_M = (2.5, 7.5)
 
 
 # the assumptions a supervisor may replace with a known value (docs/measurement.md lists their effect)
@@ -369,25 +371,18 @@ def entries_from_mapping(e: Any, where: str = "entries", error: ErrorFactory = R
         kw["suspensions"] = _str_dict(e["suspensions"], f"{where}.suspensions", g_all, error)
     if "spring_spacing_m" in e:
         kw["spring_spacing_m"] = _num_dict(
-            e["spring_spacing_m"], f"{where}.spring_spacing_m", g_all, error, SPRING_SPACING_RANGE_M, "m"
+            e["spring_spacing_m"], f"{where}.spring_spacing_m", g_all, error, SPRING_SPACING_M
         )
     if "axle_rating_kg" in e:
         kw["axle_rating_kg"] = _num_dict(
-            e["axle_rating_kg"], f"{where}.axle_rating_kg", g_all, error, AXLE_RATING_RANGE_KG, "kg"
+            e["axle_rating_kg"], f"{where}.axle_rating_kg", g_all, error, AXLE_RATING_KG
         )
     cap = e.get("front_axle_capacity_kg")
     if cap is not None:
-        kw["front_axle_capacity_kg"] = number(
-            cap,
-            f"{where}.front_axle_capacity_kg",
-            error,
-            lo=AXLE_RATING_RANGE_KG[0],
-            hi=AXLE_RATING_RANGE_KG[1],
-            unit="kg",
-        )
-    for key, rng in (("fifth_wheel_ahead_m", FIFTH_WHEEL_AHEAD_RANGE_M), ("tractor_wheelbase_m", WHEELBASE_RANGE_M)):
+        kw["front_axle_capacity_kg"] = FRONT_AXLE_CAPACITY_KG.check(cap, f"{where}.front_axle_capacity_kg", error)
+    for key, rng in (("fifth_wheel_ahead_m", FIFTH_WHEEL_AHEAD_M), ("tractor_wheelbase_m", TRACTOR_WHEELBASE_M)):
         if e.get(key) is not None:
-            kw[key] = number(e[key], f"{where}.{key}", error, lo=rng[0], hi=rng[1], unit="m")
+            kw[key] = rng.check(e[key], f"{where}.{key}", error)
     if "known_values" in e:
         kw["known_values"] = _known_values(e["known_values"], f"{where}.known_values", error)
     if "spring_curves" in e:
@@ -419,15 +414,12 @@ def entries_from_mapping(e: Any, where: str = "entries", error: ErrorFactory = R
                 raise error(f"{where}.leaf_springs: unknown group {_short(g)}; use {', '.join(g_rear)}")
             if not isinstance(dims, Mapping) or set(dims) - set(LEAF_KEYS):
                 raise error(f"{lw}: expected a table with keys among {', '.join(LEAF_KEYS)}")
-            kw["leaf_springs"][g] = {k: number(v, f"{lw}.{k}", error, lo=0.0, hi=1000.0) for k, v in dims.items()}
+            kw["leaf_springs"][g] = {k: LEAF_RANGES[k].check(v, f"{lw}.{k}", error) for k, v in dims.items()}
     for key, options in (("tractor_size", ("small", "large")), ("trailer_width", ("wide", "8ft"))):
         if key in e:
             if e[key] not in options:
                 raise error(f"{where}.{key}: must be {' or '.join(options)}, got {_short(e[key])}")
             kw[key] = e[key]
-    for key, (lo, hi) in OPTIONAL_LENGTHS_M.items():
-        if e.get(key) is not None:
-            kw[key] = number(e[key], f"{where}.{key}", error, lo=lo, hi=hi, unit="m")
     if "known_values" in e:
         known = e["known_values"]
         if not isinstance(known, Mapping):

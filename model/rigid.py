@@ -46,9 +46,3 @@ def rigid_threshold(v: Vehicle) -> tuple[float, int]:
     a = rigid_axle_thresholds(v)
     k = min(range(3), key=lambda i: a[i])
     return a[k], k + 1
-
-
-def coupled_rigid_threshold(v: Vehicle) -> float:
-    """Lateral acceleration (g) at which the rigid vehicle, with every joint locked, would tip as one body:
-    sum of the axles' restoring moments over the total overturning moment. An upper bound of the threshold."""
-    return sum(restoring_moments(v)) / sum(overturning_heights(v))

@@ -33,7 +33,8 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -159,6 +160,13 @@ def _pad_table(table: SpringTable, k: int, na: int) -> tuple[list[float], list[f
     return d, f
 
 
+_AXLE_FIELDS = tuple(
+    (f"WAXL{x}", f"WU{x}", f"HR{x}", f"R{x}", f"T{x}", f"A{x}", f"KT{x}1", f"KYT{x}", f"KOVT{x}", f"KRS{x}", f"S{x}",
+     f"spring{x}")  # fmt: skip
+    for x in (1, 2, 3)
+)
+
+
 def model_arrays(vehicles: Sequence[Vehicle], conv: str | Conventions | None = None) -> ModelArrays:
     """Stack vehicles into the solver's arrays (SI, weights in N) under the named conventions (default: report)."""
     cv = conventions(conv)
@@ -166,61 +174,72 @@ def model_arrays(vehicles: Sequence[Vehicle], conv: str | Conventions | None = N
     if n == 0:
         raise ValueError("no vehicles")
     g = G0
-    W = np.empty((n, 3))
-    WU = np.empty((n, 3))
-    Q = np.empty((n, 3))
-    HR = np.empty((n, 3))
-    R = np.empty((n, 3))
-    tp = np.empty((n, 3, 4))
-    tk = np.zeros((n, 3, 4))
-    kyt = np.empty((n, 3))
-    kovt = np.empty((n, 3))
-    krs = np.empty((n, 3))
-    S = np.empty((n, 3))
-    d0s = np.empty((n, 3))
     kmax = [max(len(getattr(v, f"spring{i}").deflection) for v in vehicles) for i in (1, 2, 3)]
-    sd = [np.empty((n, kmax[i])) for i in range(3)]
-    sf = [np.empty((n, kmax[i])) for i in range(3)]
-    for j, v in enumerate(vehicles):
+    outside = cv.kovt == "outside"
+    # per vehicle and axle, built as lists (numpy's element assignment costs more than the arithmetic)
+    lists: tuple[list[float], ...] = tuple([] for _ in range(12))
+    Wl, WUl, HRl, Rl, tpl, tkl, kytl, kovtl, krsl, Sl, Ql, d0sl = lists
+    sdl: list[list[float]] = [[], [], []]
+    sfl: list[list[float]] = [[], [], []]
+    for v in vehicles:
         w5, wfr, ws1 = v.W5 * g, v.WFR * g, v.WS1 * g
         ws2, ws3 = v.WS2 * g, v.WS3 * g
         na = (1, v.NA2, v.NA3)
-        for i in range(3):
-            ax = i + 1
-            W[j, i] = getattr(v, f"WAXL{ax}") * g
-            WU[j, i] = getattr(v, f"WU{ax}") * g
-            HR[j, i] = getattr(v, f"HR{ax}")
-            R[j, i] = getattr(v, f"R{ax}")
-            T, A = getattr(v, f"T{ax}"), getattr(v, f"A{ax}")
-            kt = getattr(v, f"KT{ax}1") * na[i]
-            tp[j, i] = (-(T + A), -T, T, T + A)
+        Wv: list[float] = []
+        WUv: list[float] = []
+        tpv: list[float] = []
+        tkv: list[float] = []
+        d0sv: list[float] = []
+        for i, names in enumerate(_AXLE_FIELDS):
+            wax, wu, hr_, r_, t_, a_, kt_, kyt_, kovt_, krs_, s_, spring_ = names
+            Wv.append(getattr(v, wax) * g)
+            WUv.append(getattr(v, wu) * g)
+            T, A = getattr(v, t_), getattr(v, a_)
+            kt = getattr(v, kt_) * na[i]
+            tpv.extend((-(T + A), -T, T, T + A))
             if A > 0:
-                tk[j, i] = kt
+                tkv.extend((kt, kt, kt, kt))
                 ntyres = 4
             else:
-                tk[j, i, 1:3] = kt
+                tkv.extend((0.0, kt, kt, 0.0))
                 ntyres = 2
             # the loaded outside tyres (x2 duals, x1 singles, each of NA axles) carry the lateral force (listing
             # lines 330, 600-640, 2860-2910); KOVT as the conventions say
             n_out = ntyres // 2
-            kyt[j, i] = getattr(v, f"KYT{ax}") * n_out * na[i]
-            kovt[j, i] = getattr(v, f"KOVT{ax}") * (n_out if cv.kovt == "outside" else ntyres) * na[i]
-            krs[j, i] = getattr(v, f"KRS{ax}")
-            S[j, i] = getattr(v, f"S{ax}")
-            table: SpringTable = getattr(v, f"spring{ax}")
+            kytl.append(getattr(v, kyt_) * n_out * na[i])
+            kovtl.append(getattr(v, kovt_) * (n_out if outside else ntyres) * na[i])
+            krsl.append(getattr(v, krs_))
+            Sl.append(getattr(v, s_))
+            HRl.append(getattr(v, hr_))
+            Rl.append(getattr(v, r_))
+            table: SpringTable = getattr(v, spring_)
             d, f = _pad_table(table, kmax[i], na[i])
-            sd[i][j] = d
-            sf[i][j] = f
-        hr = (v.HR1, v.HR2, v.HR3)
-        Q[j, 0] = ws1 * (v.ZS1 - hr[0]) + wfr * (v.ZFR - hr[0])
-        Q[j, 1] = ws2 * (v.ZS2 - hr[1]) + w5 * (v.Z5 - hr[1]) - wfr * (v.ZFR - hr[1])
-        Q[j, 2] = ws3 * (v.ZS3 - hr[2]) - w5 * (v.Z5 - hr[2])
-        for i in range(3):
-            sw = W[j, i] - WU[j, i]
+            sdl[i].extend(d)
+            sfl[i].extend(f)
             # static spring deflection: each side carries half the sprung load (table already x axles)
-            ax = i + 1
-            table = getattr(v, f"spring{ax}")
-            d0s[j, i] = table.static_deflection(sw / 2.0 / na[i])
+            d0sv.append(table.static_deflection((Wv[i] - WUv[i]) / 2.0 / na[i]))
+        hr = (v.HR1, v.HR2, v.HR3)
+        Ql.extend(
+            (
+                ws1 * (v.ZS1 - hr[0]) + wfr * (v.ZFR - hr[0]),
+                ws2 * (v.ZS2 - hr[1]) + w5 * (v.Z5 - hr[1]) - wfr * (v.ZFR - hr[1]),
+                ws3 * (v.ZS3 - hr[2]) - w5 * (v.Z5 - hr[2]),
+            )
+        )
+        Wl.extend(Wv)
+        WUl.extend(WUv)
+        tpl.extend(tpv)
+        tkl.extend(tkv)
+        d0sl.extend(d0sv)
+
+    def arr(x: list[float], *shape: int) -> Array:
+        return np.array(x, dtype=float).reshape(n, *shape)
+
+    W, WU, Q, HR, R = arr(Wl, 3), arr(WUl, 3), arr(Ql, 3), arr(HRl, 3), arr(Rl, 3)
+    tp, tk = arr(tpl, 3, 4), arr(tkl, 3, 4)
+    kyt, kovt, krs, S, d0s = arr(kytl, 3), arr(kovtl, 3), arr(krsl, 3), arr(Sl, 3), arr(d0sl, 3)
+    sd = [arr(sdl[i], kmax[i]) for i in range(3)]
+    sf = [arr(sfl[i], kmax[i]) for i in range(3)]
     d0t = W / tk.sum(axis=2)
     SW = W - WU
     arrays = ModelArrays(
@@ -457,16 +476,6 @@ def _fifth_wheel_law(ops: Any, C: Columns | ModelArrays, rel: Any, at: Any = Non
     m = mag if at is None else ops.absolute(at)
     stiff = ops.where((m <= t_sep) | (m > t_sep + C.lash), C.m5, 0.0 * C.m5)
     return moment, stiff
-
-
-def frame_moment(P: ModelArrays, twist: Array) -> tuple[Array, Array]:
-    """Vectorised frame law for N vehicles."""
-    return _frame_law(_ArrayOps, columns(P), twist)  # type: ignore[no-any-return]
-
-
-def fifth_wheel_moment(P: ModelArrays, rel: Array) -> tuple[Array, Array]:
-    """Vectorised fifth wheel law for N vehicles."""
-    return _fifth_wheel_law(_ArrayOps, columns(P), rel)  # type: ignore[no-any-return]
 
 
 # --- the equations ------------------------------------------------------------------------------
@@ -730,24 +739,78 @@ def _fill(jac: dict[tuple[int, int], Any], slots: tuple[tuple[int, ...], ...]) -
     return J.reshape(N_EQ, N_Z)
 
 
-def _contact_offsets(C: Columns, i: int, y: float, u: float) -> list[float]:
-    """Horizontal offsets X_j (m) of axle i's tyre patches from its ground reference point (scalar columns)."""
-    cu, su = math.cos(u), math.sin(u)
-    return [(C.tyre_p[i][j] - (y if OUTSIDE[j] else 0.0)) * cu - C.d0t[i] * su for j in range(4)]
+_KERNEL: Any = None  # model.kernel once imported, False where it cannot be (numba missing): the reference alone
+
+
+_REFERENCE_ONLY = False
+
+
+def kernel() -> Any:
+    """The compiled kernels (model.kernel, imported on first use), or None where numba is not installed or
+    `reference_only` is in force (the pure-Python formulation, the reference the kernels are tested against, is
+    used then)."""
+    global _KERNEL
+    if _REFERENCE_ONLY:
+        return None
+    if _KERNEL is None:
+        try:
+            from . import kernel as k
+
+            _KERNEL = k
+        except ImportError:
+            _KERNEL = False
+    return _KERNEL or None
+
+
+def kernels_compiled() -> bool:
+    """True when numba's cache of model.kernel (model/__pycache__) is newer than model/kernel.py, or numba is
+    not installed (nothing to compile)."""
+    from importlib.util import find_spec
+    from pathlib import Path
+
+    if find_spec("numba") is None:
+        return True
+    here = Path(__file__).resolve().parent
+    index = [p.stat().st_mtime for p in (here / "__pycache__").glob("kernel.*.nbi")]
+    return bool(index) and max(index) >= (here / "kernel.py").stat().st_mtime
+
+
+@contextmanager
+def reference_only() -> Iterator[None]:
+    """Within: every solver uses the pure-Python/numpy formulation, no compiled kernel (tests/test_kernel.py
+    compares the two)."""
+    global _REFERENCE_ONLY
+    before, _REFERENCE_ONLY = _REFERENCE_ONLY, True
+    try:
+        yield
+    finally:
+        _REFERENCE_ONLY = before
 
 
 class ScalarSystem:
-    """The equations of ONE vehicle on the fast float backend: residual and Jacobian as numpy arrays."""
+    """The equations of ONE vehicle on the fast float backend: residual and Jacobian as numpy arrays (by the
+    compiled kernel where it is available, else by generic_equations)."""
+
+    _kp: tuple[Array, Array, Array] | None = None  # the kernel's (parameters, spring tables) of this vehicle
 
     def __init__(self, P: ModelArrays):
         self.P = P
         self.C = columns(P, scalar=True)
         self.scale = float(P.W[0].sum() * P.load_scale[0])
+        k = kernel()
+        if k is not None and P.spring_dp is not None:
+            prm, dp, fp = k.pack(P)
+            self._kp = (prm[0], dp[0], fp[0])
+            self._k = k
 
     def residual(self, z: Array) -> Array:
+        if self._kp is not None:
+            return self._k.residual(*self._kp, _f64(z))  # type: ignore[no-any-return]
         return np.array(generic_equations(_FloatOps, self.C, z.tolist(), None))
 
     def residual_jacobian(self, z: Array, regime: Array | None = None) -> tuple[Array, Array]:
+        if regime is None and self._kp is not None:
+            return self._k.residual_jacobian(*self._kp, _f64(z))  # type: ignore[no-any-return]
         jac: dict[tuple[int, int], Any] = {}
         G = generic_equations(_FloatOps, self.C, z.tolist(), jac, None if regime is None else regime.tolist())
         return np.array(G), _fill(jac, self.C.slots)
@@ -770,18 +833,26 @@ class ScalarSystem:
             for i, row in enumerate(self.deflections(z))
         ]
 
-    def contact_offsets(self, z: Array) -> list[list[float]]:
-        """Horizontal offsets (m) of every tyre patch from its axle's ground reference point (3 x 4)."""
-        return [_contact_offsets(self.C, i, float(z[zi(i, 0)]), float(z[zi(i, 2)])) for i in range(3)]
-
     def lift_margins(self, z: Array) -> list[float]:
         """Inner inside tyre deflection over its static value per axle: 1 at rest, 0 at wheel lift."""
         C = self.C
-        out = []
-        for i in range(3):
-            h, u = float(z[zi(i, 1)]), float(z[zi(i, 2)])
-            out.append((C.d0t[i] * math.cos(u) + C.tyre_p[i][INSIDE_INNER] * math.sin(u) - h) / C.d0t[i])
-        return out
+        _, h1, u1, _, _, _, h2, u2, _, _, _, h3, u3 = z[1:14].tolist()
+        d1, d2, d3 = C.d0t
+        return [
+            (d1 * math.cos(u1) + C.tyre_p[0][INSIDE_INNER] * math.sin(u1) - h1) / d1,
+            (d2 * math.cos(u2) + C.tyre_p[1][INSIDE_INNER] * math.sin(u2) - h2) / d2,
+            (d3 * math.cos(u3) + C.tyre_p[2][INSIDE_INNER] * math.sin(u3) - h3) / d3,
+        ]
+
+    def margin_slope(self, z: Array, i: int, v: Array) -> float:
+        """margin_gradient(z, i) . v (its two non-zero entries)."""
+        C = self.C
+        k = zi(i, 1)
+        d0 = C.d0t[i]
+        u = float(z[k + 1])
+        g_h = -1.0 / d0
+        g_u = (C.tyre_p[i][INSIDE_INNER] * math.cos(u) - d0 * math.sin(u)) / d0
+        return g_h * float(v[k]) + g_u * float(v[k + 1])
 
     def margin_gradient(self, z: Array, i: int) -> Array:
         """d(lift margin of axle i)/dz (16,)."""
@@ -800,8 +871,20 @@ class ScalarSystem:
     def relative_residual(self, z: Array) -> float:
         return float(np.max(np.abs(self.residual(z)))) / self.scale
 
+    def point_values(self, z: Array) -> list[float] | None:
+        """By the kernel: tyre forces (12, axle-major), net roll moments (3), fifth wheel and frame moments, the
+        relative residual; None without a kernel."""
+        if self._kp is None:
+            return None
+        return self._k.point_values(*self._kp, _f64(z)).tolist()  # type: ignore[no-any-return]
+
     def newton(self, z: Array, unknowns: Index, tol: float = 1e-11, max_iter: int = 40) -> tuple[Array, bool]:
         """Damped Newton for one vehicle (same rules as `newton`)."""
+        if self._kp is not None:
+            u = np.asarray(unknowns)
+            u = np.flatnonzero(u) if u.dtype == bool else u.astype(np.int64, copy=False)
+            zk, ok, _ = self._k.newton(*self._kp, _f64(z), u, tol, max_iter)
+            return zk, bool(ok)
         z = z.copy()
         G, J = self.residual_jacobian(z)
         err = float(np.max(np.abs(G))) / self.scale
@@ -831,6 +914,25 @@ class ScalarSystem:
             if not np.isfinite(err):
                 return z, False
         return z, err < tol
+
+    def newton_extra(
+        self, x: Array, c: Array | None, target: float, axle: int, max_iter: int
+    ) -> tuple[Array, bool, Array] | None:
+        """continuation.newton_augmented_j with the extra row c . x = target (axle < 0) or axle's lift margin = 0,
+        by the kernel; None without one."""
+        if self._kp is None:
+            return None
+        cc = _NO_ROW if c is None else _f64(c)
+        xk, ok, J = self._k.newton_augmented(*self._kp, _f64(x), cc, float(target), int(axle), int(max_iter))
+        return xk, bool(ok), J
+
+
+_NO_ROW = np.zeros(N_Z)
+
+
+def _f64(x: Any) -> Array:
+    """x as a contiguous float64 array, the one layout the kernels are compiled for (no copy if it is one)."""
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def residual_scale(P: ModelArrays) -> Array:

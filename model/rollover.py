@@ -21,10 +21,12 @@ import numpy as np
 from . import rollmodel as rm
 from .continuation import (
     CORRECTOR_ITER,
+    DIP_MARGIN,
     END_LIFT_MARGIN,
     LIFT_TOL,
     LOCATE_FRACTION,
     MAX_DEVIATION,
+    MAX_STEP_X0,
     MIN_STEP_FRACTION,
     RETRACE_COS,
     TOL,
@@ -144,6 +146,23 @@ class RollResult:
 
 
 def _point(sysm: rm.ScalarSystem, z: np.ndarray, event: str | None = None, residual: float | None = None) -> PathPoint:
+    vals = sysm.point_values(z)
+    if vals is not None:  # the same quantities by the kernel
+        f = vals[:12]
+        return PathPoint(
+            trailer_roll_rad=float(z[rm.IDX_P3]),
+            ay_g=float(z[rm.IDX_A]),
+            sprung_roll_rad=(float(z[rm.zi(0, 4)]), float(z[rm.zi(1, 4)]), float(z[rm.zi(2, 4)])),
+            unsprung_roll_rad=(float(z[rm.zi(0, 2)]), float(z[rm.zi(1, 2)]), float(z[rm.zi(2, 2)])),
+            lateral_deflection_m=(float(z[rm.zi(0, 0)]), float(z[rm.zi(1, 0)]), float(z[rm.zi(2, 0)])),
+            inside_load_n=(f[0] + f[1], f[4] + f[5], f[8] + f[9]),
+            outside_load_n=(f[2] + f[3], f[6] + f[7], f[10] + f[11]),
+            net_roll_moment_nm=(vals[12], vals[13], vals[14]),
+            fifth_wheel_moment_nm=vals[15],
+            frame_moment_nm=vals[16],
+            residual=vals[17] if residual is None else residual,
+            event=event,
+        )
     F = sysm.tyre_forces(z)
     m5, mfr = sysm.joint_moments(z)
     C = sysm.C
@@ -492,6 +511,13 @@ def _batch_turn(
     return turned, x_out, t_dir, t_new, ds_out, orient
 
 
+def compile_kernels(vehicle: Vehicle) -> None:
+    """Compile the roll model's numba kernels into their cache by solving ``vehicle`` once, exactly and in a
+    batch (about 30 s of CPU, once per checkout; `make venv` and the test session do it before anything waits)."""
+    solve_exact(vehicle)
+    first_lift_many([vehicle])
+
+
 def first_lift_many(
     vehicles: Sequence[Vehicle] | rm.ModelArrays,
     step_deg: float = DEFAULT_STEP_DEG,
@@ -508,6 +534,35 @@ def first_lift_many(
         P = vehicles
     else:
         P = rm.model_arrays(list(vehicles), conventions)
+    k = rm.kernel()
+    if k is None or P.spring_dp is None:
+        return _first_lift_many_reference(P, step_deg, max_trailer_roll_deg)
+    # the compiled march, vehicle by vehicle, on the common path; the reference finishes the others (each
+    # vehicle's answer depends on nothing else in the batch, so it is the answer the reference gives)
+    prm, dp, fp = k.pack(P)
+    rounds = int(8 * max_trailer_roll_deg / step_deg) + 400
+    out, status = k.first_lift_batch(
+        prm, dp, fp, step_deg * DEG, max_trailer_roll_deg * DEG, rounds, kernel_constants()
+    )
+    done = status == k.DONE
+    ay, roll = out[:, 0].copy(), out[:, 1].copy()
+    axle = np.where(done, out[:, 2], 0.0).astype(int)
+    converged = done.copy()
+    rest = np.flatnonzero(~done)
+    if rest.size:
+        ref = _first_lift_many_reference(rm.subset(P, rest), step_deg, max_trailer_roll_deg)
+        ay[rest], roll[rest], axle[rest], converged[rest] = ref.ay_g, ref.trailer_roll_rad, ref.axle, ref.converged
+    return BatchLift(ay_g=ay, axle=axle, trailer_roll_rad=roll, converged=converged, conventions=P.conventions)
+
+
+def kernel_constants() -> np.ndarray:
+    """The continuation's constants in the order model.kernel.first_lift_batch takes them."""
+    return np.array([arc_weights()[0], CORRECTOR_ITER, MIN_STEP_FRACTION, LOCATE_FRACTION, MAX_DEVIATION,
+                     LIFT_TOL, DIP_MARGIN, MAX_STEP_X0])  # fmt: skip
+
+
+def _first_lift_many_reference(P: rm.ModelArrays, step_deg: float, max_trailer_roll_deg: float) -> BatchLift:
+    """first_lift_many by numpy, all vehicles at once (the reference of the compiled march)."""
     n = P.n
     w = arc_weights()
     step = step_deg * DEG

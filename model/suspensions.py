@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .entry_ranges import LEAF_LENGTH_M, LEAF_THICKNESS_M, LEAF_WIDTH_M
 from .inputs import UserInputError, number, read_toml
 from .units import G0
 from .vehicle import SPRING_MAX_DEFLECTION_M, SPRING_MAX_FORCE_N, SpringTable, VehicleError
@@ -317,7 +318,7 @@ def leaf_spring_rate_n_per_m(
         raise SuspensionError(f"leaf spring: number of leaves must be a whole number >= 1, got {leaves!r}")
     if not isinstance(full_length_leaves, int) or not 0 <= full_length_leaves <= leaves:
         raise SuspensionError("leaf spring: full_length_leaves must be between 0 and the number of leaves")
-    if not 0.3 <= length_m <= 2.5 or not 0.03 <= width_m <= 0.15 or not 0.004 <= thickness_m <= 0.05:
+    if length_m not in LEAF_LENGTH_M or width_m not in LEAF_WIDTH_M or thickness_m not in LEAF_THICKNESS_M:
         raise SuspensionError(
             f"leaf spring dimensions look wrong (span {length_m} m, width {width_m} m, thickness {thickness_m} m): "
             "enter them in metres (e.g. span 1.2, width 0.076, thickness 0.016)"

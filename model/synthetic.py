@@ -8,7 +8,7 @@ deck, with load-cell noise, suspension-friction hysteresis, and a tilt sensor wi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -101,7 +101,8 @@ def simulate_recording(
         for k in range(1, len(th_meas)):
             th_meas[k] = th_meas[k - 1] + alpha * (th_true[k] - th_meas[k - 1])
     th_meas = th_meas + err.tilt_offset_deg * DEG
-    uniq, inv = np.unique(th_true, return_inverse=True)
+    # the tilting and lowering ramps pass the same angles (to rounding): one solve for both
+    uniq, inv = np.unique(np.round(th_true, 12), return_inverse=True)
     high_u, low_u = group_loads(vehicle, uniq, conventions)
     high, low = high_u[inv], low_u[inv]
     sigma = err.load_noise_fs * err.full_scale_n
@@ -158,3 +159,38 @@ def roll_gradient_deg_per_g(vehicle: Vehicle) -> float:
     z[:, rm.IDX_A] = math.tan(th[0])
     z, _ = rm.newton(P, z, rm.TILT_UNKNOWNS)
     return float(z[0, rm.IDX_P3] / DEG / math.tan(th[0]))
+
+
+def with_friction_on_lowering(rec: Recording, band_rel: float, dead_share: float = 0.4) -> Recording:
+    """The lowering pass as a suspension with Coulomb friction reads it: when the motion reverses, the springs lock
+    and the high-side load stays where it was until the friction band (`band_rel` of the group's load transfer at
+    the top) is crossed over the first `dead_share` of the lowering, then follows the elastic curve offset by the
+    band. The tilting pass stays elastic (the independent recordings of issue 10: down slope ~5% below up)."""
+    groups = []
+    for g in rec.groups:
+        if g.tilt is None:
+            groups.append(g)
+            continue
+        t = g.tilt
+        hf, hr = np.array(t.high_front_n), np.array(t.high_rear_n)
+        lf, lr = np.array(t.low_front_n), np.array(t.low_rear_n)
+        idx = np.flatnonzero(np.array([d == "down" for d in t.direction]))
+        transfer = float((hf + hr)[:10].mean() - (hf + hr).min())
+        band = band_rel * transfer
+        k_dead = int(dead_share * len(idx))
+        ramp = np.ones(len(idx))
+        ramp[:k_dead] = np.linspace(0.0, 1.0, k_dead)
+        add = np.zeros(len(hf))
+        add[idx] = -band * ramp  # friction holds the high side down while the deck lowers
+        hf, hr, lf, lr = hf + 0.5 * add, hr + 0.5 * add, lf - 0.5 * add, lr - 0.5 * add
+        tilt = TiltSamples(
+            t_s=t.t_s,
+            theta_deg=t.theta_deg,
+            high_front_n=tuple(map(float, hf)),
+            high_rear_n=tuple(map(float, hr)),
+            low_front_n=tuple(map(float, lf)),
+            low_rear_n=tuple(map(float, lr)),
+            direction=t.direction,
+        )
+        groups.append(replace(g, tilt=tilt))
+    return replace(rec, groups=tuple(groups))

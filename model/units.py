@@ -12,27 +12,3 @@ DEG = math.pi / 180.0  # rad per degree
 
 LBF_PER_IN_TO_N_PER_M = LBF_TO_N / IN_TO_M
 LBF_IN_TO_N_M = LBF_TO_N * IN_TO_M
-
-
-def lb_to_kg(x: float) -> float:
-    return x * LB_TO_KG
-
-
-def kg_to_lb(x: float) -> float:
-    return x / LB_TO_KG
-
-
-def in_to_m(x: float) -> float:
-    return x * IN_TO_M
-
-
-def m_to_in(x: float) -> float:
-    return x / IN_TO_M
-
-
-def deg_to_rad(x: float) -> float:
-    return x * DEG
-
-
-def rad_to_deg(x: float) -> float:
-    return x / DEG

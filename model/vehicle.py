@@ -11,7 +11,7 @@ NA2/NA3 axles is lumped into one equivalent axle, as the report's model does).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from functools import partial
 from pathlib import Path
@@ -153,10 +153,6 @@ class Vehicle:
     def WS1(self) -> float:
         """Tractor front sprung mass (derived), kg."""
         return self.WAXL1 - self.WU1 - self.WFR
-
-    @property
-    def gross_mass(self) -> float:
-        return self.WAXL1 + self.WAXL2 + self.WAXL3
 
     def with_values(self, **changes: Any) -> Vehicle:
         """A copy with some fields changed (validated again)."""
@@ -496,7 +492,3 @@ def vehicle_to_mapping(v: Vehicle, units: str = "SI") -> dict[str, Any]:
             }
         )
     return {"units": units, "title": v.title, "vehicle": out, "spring": springs}
-
-
-def spring_field_names() -> Sequence[str]:
-    return ("spring1", "spring2", "spring3")

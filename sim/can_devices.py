@@ -17,6 +17,7 @@ from typing import Any
 
 import canopen
 
+from drivers.cia402 import is_fault
 from sim import cia402
 from sim.cia402 import State
 from sim.faults import FaultKind, FaultState
@@ -259,12 +260,12 @@ class SimJackDrive(SimCanDevice):
         """The STO input (the station's safe-stop output): True cuts the torque and brakes the jack at once."""
         with self.lock:
             self.sto = active
-            if active and self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            if active and not is_fault(self.state):
                 self._enter_fault(STO_FAULT_CODE)
 
     def _tick_state(self, t_s: float) -> None:
         self._t_s = t_s
-        faulted = self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE)
+        faulted = is_fault(self.state)
         if self.sto:
             self.jack.command_velocity_m_s = 0.0
             self.jack.decel_m_s2 = self._od_default(0x6085) * UM

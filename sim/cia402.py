@@ -1,49 +1,28 @@
 """The CiA 402 drive state machine written as data (device side), after canopen's profiles/p402.py.
 
+The states, statusword values and controlword commands are the driver's table (drivers.cia402): one table for
+both ends of the wire. This module adds what only the device does: the transitions.
+
 ``step(state, controlword, previous_controlword)`` returns the new state and the transition numbers taken. A
 controlword can take more than one transition (0x0F in READY TO SWITCH ON: transition 3 then 4).
 """
 
 from __future__ import annotations
 
-from enum import Enum
+from drivers.cia402 import (
+    COMMANDS,
+    SW_INTERNAL_LIMIT,
+    SW_REMOTE,
+    SW_TARGET_REACHED,
+    SW_VOLTAGE_ENABLED,
+)
+from drivers.cia402 import STATUSWORD as _STATUSWORD_MASKS
+from drivers.cia402 import Cia402State as State
 
+__all__ = ["COMMANDS", "ENABLED_STATES", "STATUSWORD", "TRANSITIONS", "State", "command_of", "statusword", "step"]
 
-class State(Enum):
-    NOT_READY_TO_SWITCH_ON = "NOT READY TO SWITCH ON"
-    SWITCH_ON_DISABLED = "SWITCH ON DISABLED"
-    READY_TO_SWITCH_ON = "READY TO SWITCH ON"
-    SWITCHED_ON = "SWITCHED ON"
-    OPERATION_ENABLED = "OPERATION ENABLED"
-    QUICK_STOP_ACTIVE = "QUICK STOP ACTIVE"
-    FAULT_REACTION_ACTIVE = "FAULT REACTION ACTIVE"
-    FAULT = "FAULT"
-
-
-# Statusword bits 0-3, 5, 6 of each state (bit 5 quick stop is 1 = not active).
-STATUSWORD: dict[State, int] = {
-    State.NOT_READY_TO_SWITCH_ON: 0x0000,
-    State.SWITCH_ON_DISABLED: 0x0040,
-    State.READY_TO_SWITCH_ON: 0x0021,
-    State.SWITCHED_ON: 0x0023,
-    State.OPERATION_ENABLED: 0x0027,
-    State.QUICK_STOP_ACTIVE: 0x0007,
-    State.FAULT_REACTION_ACTIVE: 0x000F,
-    State.FAULT: 0x0008,
-}
-SW_VOLTAGE_ENABLED = 1 << 4
-SW_REMOTE = 1 << 9
-SW_TARGET_REACHED = 1 << 10
-SW_INTERNAL_LIMIT = 1 << 11
-
-# Controlword commands: name -> (mask, value) on bits 0-3 and 7.
-COMMANDS: dict[str, tuple[int, int]] = {
-    "SHUTDOWN": (0x87, 0x06),
-    "SWITCH ON": (0x8F, 0x07),  # also "DISABLE OPERATION" from OPERATION ENABLED
-    "ENABLE OPERATION": (0x8F, 0x0F),  # also "SWITCH ON + ENABLE OPERATION"
-    "DISABLE VOLTAGE": (0x82, 0x00),
-    "QUICK STOP": (0x86, 0x02),
-}
+# The statusword bits 0-3, 5, 6 the device sends in each state (the value of the shared decode table).
+STATUSWORD: dict[State, int] = {state: value for state, (_, value) in _STATUSWORD_MASKS.items()}
 
 # (state, command) -> (new state, transition number)
 TRANSITIONS: dict[tuple[State, str], tuple[State, int]] = {

@@ -10,17 +10,25 @@ a **gate** until the station has caught up with everything the deck has done so 
   (bytes sent minus bytes consumed, wired by the station's hardware factory);
 - every thread that keeps time on this clock (a *participant*: the drivers' watchdogs, the station's guard
   ticker) has woken at its due time and gone back to sleep, and every other sleeper has woken at its due time;
-- no *hold* is open (a station command queued but not yet taken by its command thread).
+- no *hold* is open (a station command queued and not yet done by its command thread).
 
 So a busy host only makes a run take longer (or, wall-paced, makes data time fall behind the wall clock): no
 frame ever looks late in data time, and no watchdog of either side fires because the host starved a thread.
 A consumer that consumes nothing for ``ABSENT_AFTER_WALL_S`` of host time (nobody reads the port, a test's extra
-bus) is no longer waited for until it consumes again, so a deck with no station attached still runs.
+bus) is no longer waited for until it consumes again, so a deck with no station attached still runs; a hold kept
+for ``HOLD_LAPSE_WALL_S`` lapses (its command waits for something only data time brings).
+
+In virtual time the physics steps as discrete events (sim/deck.py): steps run back to back while nothing is due,
+and a participant starts on the ``ALIGN_S`` grid, so the periodic threads wake at the same steps as the devices'
+frames (one gate round per 10 ms instead of one per thread); a thread due at a step wakes once the station has
+handled that step's frames (``wait_settled``): the same order in every run.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -34,7 +42,12 @@ from can.interfaces.virtual import VirtualBus
 logger = logging.getLogger(__name__)
 
 ABSENT_AFTER_WALL_S = 5.0  # host s without progress after which a consumer or thread is treated as absent
+# host s after which a hold no longer holds data time: a station command that waits for something only data time
+# brings (a drive braking to rest before its fault reset, a silent drive) goes on in data time after this
+HOLD_LAPSE_WALL_S = 2.0
+PACED_HOLD_LAPSE_WALL_S = 0.1  # the same, wall-paced (training): a hold there is for order, not for repeatability
 DUE_EPS_S = 1e-9  # a wake-up this close is due: the physics and the sleepers must agree on it (float sums)
+ALIGN_S = 0.01  # s: a thread starts keeping time on this grid of data time (periodic ones wake in one gate round)
 
 
 @dataclass
@@ -48,6 +61,14 @@ class _Waiter:
     due_wall: float | None = None  # host time the gate first found it due (or at work)
     absent: bool = False
     event: threading.Event = field(default_factory=threading.Event)  # set by the physics when it is due
+
+
+@dataclass(eq=False)
+class _Hold:
+    """A hold on data time (a station command queued and not yet done), since host time ``since_wall``."""
+
+    since_wall: float
+    lapsed: bool = False
 
 
 @dataclass
@@ -91,6 +112,37 @@ class GatedVirtualBus(VirtualBus):  # type: ignore[misc]
         super().__init__(*args, **kwargs)
         self.taken = 0
         self.handled = 0
+        self.sent = 0  # frames sent on this bus (the physics stops a run of steps at a step that sent one)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """VirtualBus.send with a plain copy per receiver instead of ``deepcopy`` (a third of a frame's cost)."""
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=timestamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=self.channel_id,
+                dlc=msg.dlc,
+                data=bytearray(msg.data),
+                is_fd=msg.is_fd,
+                is_rx=bus_queue is not self.queue,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        self.sent += 1
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg, filtered = super()._recv_internal(timeout)
@@ -120,21 +172,29 @@ class HandledCounter(can.Listener):  # type: ignore[misc]
             self.poke()
 
 
+def on_grid_at_or_after(t_s: float, grid_s: float) -> float:
+    """The first multiple of ``grid_s`` at or after ``t_s`` (s), a hair early so that the physics step landing on it
+    (a float sum of steps) finds it due."""
+    return math.ceil(t_s / grid_s - 1e-6) * grid_s - grid_s * 1e-6
+
+
 class SimClock:
     """Data time of a simulated deck (``now_s``), with ``sleep_s`` in data time; virtual or wall-paced."""
 
     gated = True  # the deck waits for the station: timekeeping threads should sleep on this clock (inspection)
 
-    def __init__(self, world_time: Callable[[], float], time_scale: float) -> None:
+    def __init__(self, world_time: Callable[[], float], time_scale: float, *, virtual: bool = True) -> None:
         self._world_time = world_time
         self.time_scale = time_scale
+        self.hold_lapse_wall_s = HOLD_LAPSE_WALL_S if virtual else PACED_HOLD_LAPSE_WALL_S
         self.died_wall_s: float | None = None  # host time the physics died: data time then runs on with the wall
         self.running = False  # the physics thread is stepping (sleeps wait for it)
         self._lock = threading.Lock()
         self._poked = threading.Event()  # something the gate waits for may have changed
         self._waiters: dict[int, _Waiter] = {}
         self._consumers: dict[str, _Consumer] = {}
-        self._holds = 0
+        self._holds: list[_Hold] = []
+        self.changes = 0  # bumped when a sleeper, a hold or a consumer comes: the physics then looks at the gate
 
     # ---- time -------------------------------------------------------------------------------------------------
     def now_s(self) -> float:
@@ -148,24 +208,34 @@ class SimClock:
         if not (self.running and self.died_wall_s is None):
             time.sleep(max(0.0002, dt_s / self.time_scale))
             return
+        self._sleep_until(self._world_time() + max(0.0, dt_s))
+
+    def _sleep_until(self, wake: float) -> None:
         me = threading.get_ident()
-        wake = self._world_time() + max(0.0, dt_s)
         with self._lock:
             w = self._waiters.get(me)
             if w is None:
                 w = self._waiters[me] = _Waiter(threading.current_thread().name, False, wake)
             w.wake_s, w.sleeping, w.due_wall, w.absent = wake, True, None, False
             w.event.clear()
-        self._poked.set()
+            self.changes += 1
+            last = not self._awake_besides(w)
+        if last:  # the gate may open now (while another thread is at work or due, it cannot: no hand-over)
+            self._poked.set()
         while self._world_time() < wake - DUE_EPS_S and self.running and self.died_wall_s is None:
             w.event.wait(0.05)
             w.event.clear()
         with self._lock:
-            if w.participant:
+            if w.participant:  # at work now: the gate stays closed until it sleeps again
                 w.sleeping, w.due_wall = False, None
-            else:
-                self._waiters.pop(me, None)
+                return
+            self._waiters.pop(me, None)
         self._poked.set()
+
+    def _awake_besides(self, me: _Waiter) -> bool:
+        """Another thread on the books is at work, or due and not yet run (the caller holds the lock)."""
+        now = self._world_time() + DUE_EPS_S
+        return any(w is not me and not w.absent and not (w.sleeping and w.wake_s > now) for w in self._waiters.values())
 
     @contextmanager
     def participant(self) -> Iterator[None]:
@@ -174,7 +244,15 @@ class SimClock:
         me = threading.get_ident()
         with self._lock:
             self._waiters[me] = _Waiter(threading.current_thread().name, True, self._world_time(), sleeping=False)
+            self.changes += 1
         try:
+            # start on the grid: periodic threads then wake at the same steps, in one gate round (again if the
+            # physics stepped past the grid while this thread came on the books)
+            while ALIGN_S > 0 and self.running and self.died_wall_s is None:
+                grid = on_grid_at_or_after(self._world_time(), ALIGN_S)
+                if self._world_time() >= grid:
+                    break
+                self._sleep_until(grid)
             yield
         finally:
             with self._lock:
@@ -187,6 +265,7 @@ class SimClock:
         should ``poke()`` when it consumed something."""
         with self._lock:
             self._consumers[name] = _Consumer(name, pending)
+            self.changes += 1
 
     def unwatch(self, name: str) -> None:
         with self._lock:
@@ -198,17 +277,18 @@ class SimClock:
         self._poked.set()
 
     def hold(self) -> Callable[[], None]:
-        """Hold data time until the returned release is called (once; later calls do nothing)."""
+        """Hold data time until the returned release is called (once; later calls do nothing). A hold kept for
+        ``hold_lapse_wall_s`` of host time lapses (logged): its holder waits for something data time must bring."""
+        h = _Hold(time.monotonic())
         with self._lock:
-            self._holds += 1
-        done = [False]
+            self._holds.append(h)
+            self.changes += 1
 
         def release() -> None:
             with self._lock:
-                if done[0]:
+                if h not in self._holds:
                     return
-                done[0] = True
-                self._holds -= 1
+                self._holds.remove(h)
             self._poked.set()
 
         return release
@@ -219,7 +299,7 @@ class SimClock:
         is still to be consumed or a participant is at work."""
         wall = time.monotonic()
         with self._lock:
-            if self._holds > 0:
+            if self._held(wall):
                 return now_s
             for c in self._consumers.values():
                 if c.blocking(wall):
@@ -245,6 +325,30 @@ class SimClock:
                 limit = now_s
             return limit
 
+    def _held(self, wall: float) -> bool:
+        """A hold is open and has not lapsed (the caller holds the lock)."""
+        held = False
+        for h in self._holds:
+            if h.lapsed:
+                continue
+            if wall - h.since_wall <= self.hold_lapse_wall_s:
+                held = True
+                continue
+            h.lapsed = True
+            logger.warning("simulated clock: a hold kept %.1f s of host time lapses", wall - h.since_wall)
+        return held
+
+    def wait_settled(self) -> None:
+        """Hold the physics until the station has consumed everything and no hold is open: the threads due at
+        this step then wake to a station that has handled the step's frames and the commands they caused."""
+        while self.running and self.died_wall_s is None:
+            wall = time.monotonic()
+            with self._lock:
+                busy = self._held(wall) or any(c.blocking(wall) for c in self._consumers.values())
+            if not busy:
+                return
+            self.wait_for_station()
+
     def wait_consumed(self, names: tuple[str, ...]) -> None:
         """Hold the physics until the consumers ``names`` have consumed everything (or are absent): the station
         then handles what one device sent before it receives the next device's data (a fixed order)."""
@@ -256,6 +360,11 @@ class SimClock:
                 return
             self.wait_for_station()
 
+    def due(self, now_s: float) -> bool:
+        """A sleeper is due at data time ``now_s``."""
+        with self._lock:
+            return any(w.sleeping and w.wake_s - DUE_EPS_S <= now_s for w in self._waiters.values())
+
     def advanced(self) -> None:
         """The physics stepped: wake the sleepers that are due (only those)."""
         now = self._world_time()
@@ -264,10 +373,12 @@ class SimClock:
         for e in due:
             e.set()
 
-    def wait_for_station(self, timeout_wall_s: float = 0.002) -> None:
-        """The gate is closed: wait until a consumer, a sleeper or a hold changes something (or a moment)."""
-        self._poked.wait(timeout_wall_s)
+    def wait_for_station(self, timeout_wall_s: float = 0.002) -> bool:
+        """The gate is closed: wait until a consumer, a sleeper or a hold changes something (or a moment); True
+        when poked."""
+        poked = self._poked.wait(timeout_wall_s)
         self._poked.clear()
+        return poked
 
     def stopped(self) -> None:
         """The physics stopped: every sleeper falls back to the wall clock."""

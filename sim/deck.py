@@ -1,8 +1,8 @@
 """SimDeck: the whole simulated deck in process.
 
-A python-can ``virtual`` bus (a unique channel per instance) with the drive and inclinometer LocalNodes (and the
-switch strip's, when sim/strip_device.py provides one), the serial load-cell indicator behind a pseudo-terminal or
-a loopback TCP socket, and one World stepped by a physics thread in data time. Wall time = data time / time_scale.
+A python-can ``virtual`` bus (a unique channel per instance) with the drive, inclinometer and switch-strip
+LocalNodes, the serial load-cell indicator behind a pseudo-terminal or a loopback TCP socket, and one World
+stepped by a physics thread in data time. Wall time = data time / time_scale.
 
 The station side opens its own bus on ``can_channel`` (``open_can_bus()``) and its serial port at ``serial_url``;
 it reads time from ``clock`` (data time) so that stamps and timeouts are the same at any time scale.
@@ -32,9 +32,10 @@ from sim.world import InclinometerMount, PadLoadModel, PadTare, Truth, World
 logger = logging.getLogger(__name__)
 
 PAD_ORDER = ("high_front", "high_rear", "low_front", "low_rear")
-# virtual time: one physics step between two looks at the gate, so every frame a step sends is handled at that
-# step's data time (the same stamps however busy the host)
+# virtual time: the physics stops at every step that sent a frame, so every frame is handled at its step's data
+# time (the same stamps however busy the host); at most VIRTUAL_BATCH_S of steps between two looks at the gate
 VIRTUAL_QUANTUM_S = 0.001
+VIRTUAL_BATCH_S = 0.01
 STATION_CAN = "the station's CAN receive"
 
 
@@ -111,7 +112,7 @@ class SimDeck:
             vehicle=vehicle,
             pad_load_model=pad_load_model,
         )
-        self.clock = SimClock(lambda: self.world.t_s, cfg.time_scale)
+        self.clock = SimClock(lambda: self.world.t_s, cfg.time_scale, virtual=cfg.virtual_time)
         self.can_channel = f"simdeck-{uuid.uuid4().hex[:10]}"
         self.serial_url: str | None = None
         self._bus: can.BusABC | None = None
@@ -194,11 +195,8 @@ class SimDeck:
         self.clock.unwatch("the station's load-cell reader")
 
     def _make_strip(self) -> Any:
-        try:
-            from sim.strip_device import StripDevice
-        except ImportError:
-            logger.info("sim.strip_device not available: the deck runs without a switch strip")
-            return None
+        from sim.strip_device import StripDevice
+
         assert self.network is not None
         strip = StripDevice(self.network, self._closed_switches, self.config.strip_node_id)
         self._extra_tickers.append(strip)
@@ -352,26 +350,25 @@ class SimDeck:
 
     def _run(self) -> None:
         """Step in data time. Wall-paced: no faster than ``time_scale`` x the wall clock; virtual: as fast as the
-        host allows. Either way the clock's gate holds each quantum until the station has caught up
-        (sim/clock.py), so a slow host makes data time fall behind the wall clock instead of starving the
+        host allows (``_run_virtual``). Either way the clock's gate holds the physics until the station has caught
+        up (sim/clock.py), so a slow host makes data time fall behind the wall clock instead of starving the
         station."""
         cfg = self.config
+        if cfg.virtual_time:
+            self._run_virtual()
+            return
         clock = self.clock
-        paced = not cfg.virtual_time
         wall0 = time.monotonic()
         t0 = self.world.t_s
-        # paced: at most 10 ms of data time per pass, then yield; virtual: one quantum between looks at the gate
-        max_steps = max(1, round((0.01 if paced else VIRTUAL_QUANTUM_S) / cfg.step_s))
+        max_steps = max(1, round(0.01 / cfg.step_s))  # at most 10 ms of data time per pass, then yield
         try:
             while not self._stop.is_set():
                 pass_start = time.monotonic()
-                target = t0 + (pass_start - wall0) * cfg.time_scale if paced else math.inf
+                target = t0 + (pass_start - wall0) * cfg.time_scale
                 limit = clock.horizon_s(self.world.t_s)
                 n = 0
                 while (
-                    n < max_steps
-                    and self.world.t_s + cfg.step_s / 2 <= target
-                    and self.world.t_s < limit - DUE_EPS_S
+                    n < max_steps and self.world.t_s + cfg.step_s / 2 <= target and self.world.t_s < limit - DUE_EPS_S
                 ):
                     self._step()
                     n += 1
@@ -379,21 +376,66 @@ class SimDeck:
                 if n:
                     self._apply_loadcell_faults()
                     if self.indicator is not None:
-                        if not paced and self.indicator.due(self.world.t_s):
-                            # the angle and drive frames of this step first: a load frame always meets the
-                            # deck state of its own step at the station
-                            clock.wait_consumed((STATION_CAN,))
                         self.indicator.emit(self.world.t_s)
                     clock.advanced()
                 elif self.indicator is not None:
                     self.indicator.service()
-                if paced and (n >= max_steps or gated):  # behind: data time falls behind the wall, no burst
+                if n >= max_steps or gated:  # behind: data time falls behind the wall, no burst
                     wall0 = time.monotonic()
                     t0 = self.world.t_s
                 if gated:
                     clock.wait_for_station()
-                elif paced:  # leave the station's threads at least ~25 % of the time
+                else:  # leave the station's threads at least ~25 % of the time
                     time.sleep(max(0.0005, 0.3 * (time.monotonic() - pass_start)))
+        except BaseException as exc:  # noqa: BLE001 - recorded for the owner: a dead physics thread must be seen
+            logger.exception("simulated deck physics thread died")
+            self.physics_error = exc
+            self._die()
+
+    def _run_virtual(self) -> None:
+        """Virtual data time, stepped as discrete events: the physics runs its 1 ms steps back to back, without a
+        look at the gate, until a step sent a frame, a sleeper is due or an indicator frame is due; then the gate
+        holds until the station has handled that step. The same steps and the same frames at the same data times
+        as one step per gate round, with far fewer hand-overs."""
+        clock = self.clock
+        bus = self._bus if isinstance(self._bus, GatedVirtualBus) else None
+        ind = self.indicator
+        step_s = self.config.step_s
+        max_steps = max(1, round(VIRTUAL_BATCH_S / step_s))
+        idle = True
+        try:
+            while not self._stop.is_set():
+                limit = clock.horizon_s(self.world.t_s)
+                if self.world.t_s >= limit - DUE_EPS_S:
+                    if idle and ind is not None:  # nothing moved for a moment: someone may wait for a reply
+                        ind.service()
+                    idle = not clock.wait_for_station()
+                    continue
+                idle = False
+                sent0 = bus.sent if bus is not None else 0
+                changes0 = clock.changes
+                n = 0
+                while n < max_steps and self.world.t_s < limit - DUE_EPS_S:
+                    self._step()
+                    n += 1
+                    if bus is not None and bus.sent != sent0:
+                        break  # the station handles this step's frames at this step's data time
+                    if clock.changes != changes0:
+                        break  # a sleeper, a hold or a consumer came meanwhile (a thread off the gate)
+                    if ind is not None and ind.due(self.world.t_s):
+                        break
+                self._apply_loadcell_faults()
+                if ind is not None:
+                    if ind.due(self.world.t_s):
+                        # the angle and drive frames of this step first: a load frame always meets the deck
+                        # state of its own step at the station
+                        clock.wait_consumed((STATION_CAN,))
+                    ind.emit(self.world.t_s)
+                if clock.due(self.world.t_s):
+                    # then the threads due now, on a station that has handled the step's frames and the commands
+                    # they gave: they see the same station in every run
+                    clock.wait_settled()
+                    clock.advanced()
         except BaseException as exc:  # noqa: BLE001 - recorded for the owner: a dead physics thread must be seen
             logger.exception("simulated deck physics thread died")
             self.physics_error = exc
@@ -418,10 +460,6 @@ class SimDeck:
     def inject(self, fault: Fault) -> Fault:
         """Inject a fault now (or at its start time)."""
         return self.faults.inject(fault)
-
-    def inject_many(self, faults: Iterable[Fault]) -> None:
-        for f in faults:
-            self.faults.inject(f)
 
     def clear_faults(self, kind: FaultKind | None = None, target: str | None = None) -> None:
         self.faults.clear(kind, target)

@@ -19,7 +19,6 @@ hysteresis or cargo shift).
 
 from __future__ import annotations
 
-import importlib
 import math
 import threading
 from collections.abc import Callable, Iterable, Mapping
@@ -61,13 +60,10 @@ class PadLoadError(ValueError):
 
 
 def _default_tilt() -> tuple[TiltFn, TiltManyFn | None, Any]:
-    try:
-        tilt = importlib.import_module("model.tilt")  # the roll model's tilt mode
-    except ModuleNotFoundError as exc:
-        raise PadLoadError(
-            "model.tilt (the roll model's tilt mode) is not available; pass tilt_fn= to PadLoadModel"
-        ) from exc
-    return tilt.tilt_loads, getattr(tilt, "tilt_loads_many", None), getattr(tilt, "TiltPath", None)
+    """The roll model's tilt mode (model.tilt): loads at one angle, at many, and its tilting path."""
+    from model import tilt
+
+    return tilt.tilt_loads, tilt.tilt_loads_many, tilt.TiltPath
 
 
 class TiltSolver:
@@ -304,11 +300,6 @@ class PadLoadModel:
 
     def clear_cargo_shift(self) -> None:
         self._cargo_n = [0.0, 0.0, 0.0]
-
-    @property
-    def friction_state(self) -> float:
-        """-1 (deck last moved down) .. +1 (last moved up), smooth in between."""
-        return float(smooth_direction(self._u))
 
     def _advance_friction(self, theta_rad: float) -> float:
         if self._theta_prev is not None:

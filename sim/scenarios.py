@@ -28,7 +28,6 @@ Every problem raises ScenarioError naming the file and the key.
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 from model.inputs import UserInputError, number, read_toml
 from model.recording import GROUP_NAMES, AxleGeometry, OperatorEntries, entries_from_mapping
 from model.vehicle import Vehicle, VehicleError, load_vehicle_toml, vehicle_from_mapping, vehicle_to_mapping
+from model.verdict import Verdict
 from sim.faults import Fault, FaultConfigError, fault_from_mapping
 from sim.vehicle_motion import (
     AxleLayout,
@@ -54,7 +54,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_DIR = ROOT / "config" / "scenarios"
 CATALOG_DIR = ROOT / "config" / "catalog"
 VEHICLE_CLASSES = ("general", "dangerous_goods", "bus")
-VERDICTS = ("PASS", "FAIL", "REFER")
+VERDICTS = tuple(v.value for v in Verdict if v.decided)  # what a scenario may expect
 GEOMETRY_TOL_M = 0.001  # layout T/A given in a scenario must match the vehicle's to 1 mm
 _TOP_KEYS = {
     "name",
@@ -85,10 +85,6 @@ class SensorRealism:
     load_drift_fs_per_min: float = 0.0  # load-cell zero drift, fraction of full scale per minute
     tilt_offset_deg: float = 0.0  # inclinometer mounting offset, deg
     tilt_lag_s: float = 0.0  # inclinometer first-order lag time constant, s
-
-    @property
-    def tilt_offset_rad(self) -> float:
-        return math.radians(self.tilt_offset_deg)
 
 
 @dataclass(frozen=True)
@@ -215,7 +211,7 @@ def _catalog_ids(catalog_dir: Path) -> tuple[dict[str, set[str]], set[str]]:
 def _entries(d: Mapping[str, Any], where: str, catalog_dir: Path) -> OperatorEntries:
     allowed = set(OperatorEntries.__dataclass_fields__)
     _unknown(d, allowed, where)
-    entries_from_mapping(d, where, ScenarioError)  # types, shapes and plausible ranges first
+    entries_from_mapping(d, where, ScenarioError)  # types, shapes and the entry ranges (model.entry_ranges) first
     susp_ids, tyre_codes = _catalog_ids(catalog_dir)
     for key in ("tyres", "suspensions", "spring_spacing_m", "axle_rating_kg", "spring_curves", "leaf_springs"):
         t = d.get(key, {})
@@ -238,13 +234,6 @@ def _entries(d: Mapping[str, Any], where: str, catalog_dir: Path) -> OperatorEnt
             )
         if susp_ids and g not in susp_ids[sid]:
             raise ScenarioError(f"{where}.suspensions.{g}: {sid!r} is not made for the {g} position")
-    for g, x in d.get("spring_spacing_m", {}).items():
-        _num(x, f"{where}.spring_spacing_m.{g}", 0.3, 1.5)
-    for g, x in d.get("axle_rating_kg", {}).items():
-        _num(x, f"{where}.axle_rating_kg.{g}", 1000.0, 20000.0)
-    cap = d.get("front_axle_capacity_kg")
-    if cap is not None:
-        _num(cap, f"{where}.front_axle_capacity_kg", 1000.0, 20000.0)
     if d.get("tractor_size", "large") not in ("small", "large"):
         raise ScenarioError(f'{where}.tractor_size: must be "small" or "large", got {d.get("tractor_size")!r}')
     if d.get("trailer_width", "wide") not in ("wide", "8ft"):

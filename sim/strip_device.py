@@ -8,7 +8,7 @@ the header TPDO (scan counter and scan time in us). The heartbeat (0x1017) is se
 everything the device does follows data time at any time scale. No threads.
 
 Fault hooks: ``go_silent()`` (no heartbeat, no PDO, no SDO answers) and ``recover()`` (boots again);
-``stick_switch(k, closed)`` forces an input, ``release_switch(k)`` / ``release_all()`` free it.
+``stick_switch(k, closed)`` forces an input, ``release_switch(k)`` frees it.
 """
 
 from __future__ import annotations
@@ -149,10 +149,6 @@ class StripDevice:
 
     def release_switch(self, k: int) -> None:
         self._forced.pop(k, None)
-        self._scanned = None
-
-    def release_all(self) -> None:
-        self._forced.clear()
         self._scanned = None
 
     # ---- object dictionary access --------------------------------------------------------------------------

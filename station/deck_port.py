@@ -20,6 +20,8 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from drivers.cia402 import Cia402State, is_fault
+from drivers.errors import DeviceFault, DeviceTimeout
 from model.recording import AxleGeometry
 from model.units import DEG
 
@@ -37,22 +39,30 @@ from .ports import (
 
 log = logging.getLogger(__name__)
 
-_STATES = {
-    "OPERATION ENABLED": DriveState.ENABLED,
-    "QUICK STOP ACTIVE": DriveState.QUICK_STOP,
-    "FAULT": DriveState.FAULT,
-    "FAULT REACTION ACTIVE": DriveState.FAULT,
-    "SWITCH ON DISABLED": DriveState.DISABLED,
-    "READY TO SWITCH ON": DriveState.DISABLED,
-    "SWITCHED ON": DriveState.DISABLED,
-    "NOT READY TO SWITCH ON": DriveState.DISABLED,
+_STATES: dict[Cia402State, DriveState] = {
+    Cia402State.OPERATION_ENABLED: DriveState.ENABLED,
+    Cia402State.QUICK_STOP_ACTIVE: DriveState.QUICK_STOP,
+    Cia402State.FAULT: DriveState.FAULT,
+    Cia402State.FAULT_REACTION_ACTIVE: DriveState.FAULT,
+    Cia402State.SWITCH_ON_DISABLED: DriveState.DISABLED,
+    Cia402State.READY_TO_SWITCH_ON: DriveState.DISABLED,
+    Cia402State.SWITCHED_ON: DriveState.DISABLED,
+    Cia402State.NOT_READY_TO_SWITCH_ON: DriveState.DISABLED,
+    Cia402State.UNKNOWN: DriveState.UNKNOWN,
 }
 _PADS = ("high_front", "high_rear", "low_front", "low_rear")
+# A quick stop brakes the jacks with the drive's quick-stop deceleration (0x6085, 0.1 m/s^2 on the simulated
+# drive). Enabling the drive before they are at rest (enable operation from QUICK STOP ACTIVE is transition 16;
+# a re-enable from SWITCH ON DISABLED is as quick) finishes the stop with the profile deceleration (0.02 m/s^2):
+# the deck rose 0.22 deg instead of 0.04 deg after a trip at 0.5 deg/s. So every command after a quick stop that
+# could drive the jacks waits for them to be at rest first, this long at most (drive-clock s; the quick stop
+# takes 0.2 s from full speed). docs/hardware.md, "Trip reaction".
+QUICK_STOP_REST_S = 2.0
 
 
-def drive_state(name: str) -> DriveState:
-    """The station's reduction of a CiA 402 state name."""
-    return _STATES.get(name, DriveState.UNKNOWN)
+def drive_state(state: Cia402State) -> DriveState:
+    """The station's reduction of a CiA 402 state."""
+    return _STATES[state]
 
 
 def _no_hold() -> None:
@@ -79,9 +89,7 @@ class HardwareDeckPort:
         self.clock = clock
         self._tare = (tare_high_n / 2, tare_high_n / 2, tare_low_n / 2, tare_low_n / 2)
         self._callbacks: list[SampleCallback] = []
-        self._angle = math.nan
         self._jack_angle = math.nan
-        self._loads = PadLoads(0.0, 0.0, 0.0, 0.0)
         self._direction = 0  # +1 raising, -1 lowering, 0 still: for the limit-switch stops
         self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
         self._axles_from = -1
@@ -91,6 +99,8 @@ class HardwareDeckPort:
         self._lock = threading.Lock()
         self.command_errors: list[str] = []
         self._safe_stopped = False
+        self._stopping = False  # a quick stop sent; the jacks not yet seen at rest after it
+        self._release: Callable[[], None] = _no_hold  # the running command's hold on the clock (command thread)
         self._worker = threading.Thread(target=self._run, name="deck-commands", daemon=True)
         self._worker.start()
         hw.drive.add_listener(self._on_drive)
@@ -126,7 +136,6 @@ class HardwareDeckPort:
         )
 
     def _on_angle(self, r: Any) -> None:
-        self._angle = r.angle_rad
         counter = getattr(getattr(r, "stamp", None), "device_counter", None)  # 16-bit TPDO counter: the step guard
         self._emit(AngleSample(None if counter is None else int(counter), self.clock(), r.angle_rad))
 
@@ -136,7 +145,6 @@ class HardwareDeckPort:
     def _on_loads(self, p: Any) -> None:
         t = self._tare
         loads = PadLoads(p.high_front_n - t[0], p.high_rear_n - t[1], p.low_front_n - t[2], p.low_rear_n - t[3])
-        self._loads = loads
         faults = (
             tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o)
             + tuple(f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f)
@@ -149,6 +157,7 @@ class HardwareDeckPort:
         with self._lock:
             self._gen += 1
             self._direction = 0
+            self._stopping = True
         self.hw.drive.quick_stop()
 
     def safe_stop(self, reason: str) -> list[str]:
@@ -202,9 +211,13 @@ class HardwareDeckPort:
     def lower(self, rate_rad_s: float) -> None:
         self._enqueue("lower", abs(rate_rad_s))
 
+    def _hold_clock(self) -> Callable[[], None]:
+        """Hold a virtual clock's data time (sim/clock.py) until the returned release is called."""
+        hold = getattr(self.hw.clock, "hold", None)
+        return hold() if callable(hold) else _no_hold
+
     def _enqueue(self, name: str, value: float = 0.0) -> None:
-        hold = getattr(self.hw.clock, "hold", None)  # a virtual clock waits until the worker has the command
-        release = hold() if callable(hold) else _no_hold
+        release = self._hold_clock()  # a virtual clock waits until the worker has done the command
         with self._lock:
             self._pending.put((self._gen, name, value, release))
 
@@ -213,19 +226,22 @@ class HardwareDeckPort:
             item = self._pending.get()
             if item is None:
                 return
-            gen, name, value, release = item
-            release()
-            with self._lock:
-                stale = gen != self._gen and name in ("rate", "enable")
-            if stale:
-                log.info("command %s dropped: a quick stop came after it", name)
-                continue
+            gen, name, value, self._release = item
             try:
+                with self._lock:
+                    stale = gen != self._gen and name in ("rate", "enable")
+                if stale:
+                    log.info("command %s dropped: a quick stop came after it", name)
+                    continue
                 self._execute(name, value)
             except Exception as exc:  # noqa: BLE001 - report and go on; the monitor sees the drive state
                 msg = getattr(exc, "user_message", None) or str(exc)
                 self.command_errors.append(f"{name}: {msg}")
                 log.error("deck command %s failed: %s", name, msg)
+            finally:
+                # a virtual clock is held until the command is done: its frames go out, and the drive answers,
+                # at the data time the command was given (the simulated drive answers at once)
+                self._release()
 
     def _execute(self, name: str, value: float) -> None:
         drive = self.hw.drive
@@ -237,26 +253,31 @@ class HardwareDeckPort:
             drive.nmt_start()
             with self._lock:
                 self._safe_stopped = False
-            if drive.state in ("FAULT", "FAULT REACTION ACTIVE"):
+            if is_fault(drive.state):
                 drive.fault_reset()
         elif name == "disable":
             self._direction = 0
             drive.disable()
         elif name == "hold":
             self._direction = 0
-            if drive.state == "OPERATION ENABLED":
+            self._await_rest(drive)  # a stop() now would finish a quick stop with the profile deceleration
+            if drive.state is Cia402State.OPERATION_ENABLED:
                 drive.stop()
         elif name == "enable":
-            if drive.state != "OPERATION ENABLED":
-                if drive.state == "QUICK STOP ACTIVE":
+            self._await_rest(drive)
+            if drive.state is not Cia402State.OPERATION_ENABLED:
+                if drive.state is Cia402State.QUICK_STOP_ACTIVE:
                     drive.disable()
                 drive.enable()
         elif name in ("rate", "lower"):
             rate = value if name == "rate" else -value
             for attempt in (1, 2):  # a quick stop of another trip can cut into the enable: lowering tries again
-                if name != "lower" or drive.state == "OPERATION ENABLED":
+                if name != "lower":
                     break
-                if drive.state == "QUICK STOP ACTIVE":
+                self._await_rest(drive)  # reverse only once the quick stop has stopped the jacks
+                if drive.state is Cia402State.OPERATION_ENABLED:
+                    break
+                if drive.state is Cia402State.QUICK_STOP_ACTIVE:
                     drive.disable()
                 try:
                     drive.enable()
@@ -264,11 +285,40 @@ class HardwareDeckPort:
                     if attempt == 2:
                         raise
                     log.warning("enable for lowering interrupted: trying again")
+            with self._lock:
+                superseded = name == "lower" and self._stopping
+            if superseded:  # a newer trip's reaction is queued behind this command: it decides
+                log.info("lowering left to the reaction of the quick stop that came during its enable")
+                return
             a = self._jack_angle if math.isfinite(self._jack_angle) else 0.0
             v = self.kin.jack_velocity_for_rate(a, rate)
             v = max(-drive.max_velocity_m_s, min(drive.max_velocity_m_s, v))
             self._direction = 1 if rate > 0 else -1 if rate < 0 else 0
             drive.set_velocity(v)
+
+    def _await_rest(self, drive: Any) -> None:
+        """After a quick stop: wait until the drive has taken it and the jacks are at rest (its ramp run to the
+        end), QUICK_STOP_REST_S of the drive's clock at most. Still moving then: disable the drive (the brake
+        holds) and raise DeviceFault."""
+        with self._lock:
+            if not self._stopping:
+                return
+            gen = self._gen
+        self._release()  # the jacks brake in data time: a held clock would never see them at rest
+        try:
+            drive.wait_at_rest(QUICK_STOP_REST_S)
+        except DeviceTimeout as exc:
+            drive.disable()
+            raise DeviceFault(
+                "drive",
+                f"{exc.user_message}: drive disabled, its brake holds the deck",
+                "check the drive's quick stop (0x6085, 0x605A) and brake, then acknowledge and lower the deck",
+            ) from exc
+        finally:
+            self._release = self._hold_clock()  # the rest of the command at the data time the host lets it
+        with self._lock:
+            if gen == self._gen:  # no newer quick stop meanwhile
+                self._stopping = False
 
     def fault_reset(self, timeout_s: float = 5.0) -> None:
         """CiA 402 fault reset of the drive (the console's reset key), in order with the other commands; waits
@@ -308,15 +358,6 @@ class HardwareDeckPort:
         return fn() if callable(fn) else None
 
     # --- readings -------------------------------------------------------------------------
-    def read_angle_rad(self) -> float:
-        return self._angle
-
-    def read_loads(self) -> PadLoads:
-        return self._loads
-
-    def read_strip(self) -> frozenset[int]:
-        return frozenset(self.hw.strip.closed)
-
     def decoded_groups(self) -> tuple[tuple[str, tuple[AxleGeometry, ...]], ...]:
         """Axle groups decoded from the strip's contacts (cached until a new contact arrives)."""
         n = len(self.hw.strip.contacts)

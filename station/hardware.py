@@ -17,6 +17,7 @@ import canopen
 import serial
 
 from drivers.canopen_common import Clock, MonotonicClock, ScaledClock
+from drivers.cia402 import Cia402State
 from drivers.inclinometer import Inclinometer
 from drivers.jack_drive import JackDrive
 from drivers.kinematics import DeckGeometry, DeckKinematics
@@ -141,7 +142,7 @@ class DeckHardware:
         if self.sim is not None:
             self.sim.detach_station()  # virtual time no longer waits for a station that is closing
         try:
-            if self.drive.state not in ("UNKNOWN", "SWITCH ON DISABLED"):
+            if self.drive.state not in (Cia402State.UNKNOWN, Cia402State.SWITCH_ON_DISABLED):
                 self.drive.disable()
         except Exception:  # noqa: BLE001 - closing must go on whatever the bus does
             logger.exception("could not disable the drive on close")

@@ -22,9 +22,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from drivers.canopen_common import timekeeping
+from model.entry_ranges import ENTRY_RANGES
 from model.inputs import control_characters
 from model.recording import GROUP_NAMES, AxleGeometry, GroupRecord, OperatorEntries, Recording, TiltSamples
 from model.units import DEG
+from model.verdict import Verdict
 
 from .daq import Daq, DeckState, RawSink, StampedSample
 from .errors import InputError, SafetyTrip, SequenceError, StationError
@@ -52,7 +54,6 @@ log = logging.getLogger(__name__)
 
 GROUP_LABELS = {"front": "front axle", "tractor_rear": "tractor rear group", "trailer": "trailer group"}
 TILT_GROUPS = ("tractor_rear", "trailer")  # the report tilts the rear groups; the front axle is weighed
-NOT_ASSESSED = "not assessed"
 G0_KG = 9.80665  # N per kg: events give loads in kg, the operator's unit
 # Trips after which the tilt samples so far are kept: the guard ended the tilt because the vehicle neared lift,
 # or because the high-side share jumped off its trend. Such a jump is either the body snapping over on soft
@@ -125,24 +126,14 @@ class InspectionLog(Protocol):
     def close(self, inspection_id: int, recording: Recording | None, summary: Mapping[str, Any]) -> None: ...
 
 
-class AnalysisUnavailable(StationError):  # noqa: N818
-    """model.analysis is not part of this build."""
-
-
 DEVICE_ERROR_EVENT_S = 1.0  # data s: a device's errors (that leave it healthy) are logged at most this often
 STARTUP_GRACE_S = 0.5  # data s after the first watchdog tick in which a device that is not up yet is not an event
 
 
 def _analyse(recording: Recording) -> Any:
     """The one call into the analysis (model.analysis.analyse)."""
-    try:
-        from model.analysis import analyse  # type: ignore[import-not-found,unused-ignore]
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("model.analysis"):
-            raise AnalysisUnavailable(
-                "the analysis (model.analysis) is not installed in this build", "the measurements are kept"
-            ) from None
-        raise
+    from model.analysis import analyse  # on first use: the station starts without the analysis's imports
+
     return analyse(recording)
 
 
@@ -274,7 +265,7 @@ class InspectionView:
     axles: tuple[AxleGeometry, ...]
     events: tuple[EventView, ...]
     fault: str | None
-    verdict: str | None
+    verdict: Verdict | None
     ticket_path: str | None
     lost_samples: int
 
@@ -354,6 +345,8 @@ class Inspection:
         self._reset_session()
         self._ticker: threading.Thread | None = None
         self._stop_ticker = threading.Event()
+        self._closers: list[threading.Thread] = []  # the threads closing ended records in the log
+        self._closers_lock = threading.Lock()
 
     # --- life cycle -----------------------------------------------------------------------
     def _reset_session(self) -> None:
@@ -373,7 +366,7 @@ class Inspection:
         self.result: Any = None
         self.not_assessed: list[str] = []
         self.verdict_notes: list[str] = []  # why the verdict differs from the analysis's
-        self.verdict: str | None = None
+        self.verdict: Verdict | None = None
         self.ticket_path: str | None = None
         self.abort_reason: str | None = None
         self.fault: Trip | None = None
@@ -392,6 +385,8 @@ class Inspection:
         if self._ticker is not None:
             self._ticker.join(2.0)
             self._ticker = None
+        if not self.wait_record_closed():
+            log.error("an ended inspection is still being closed in the log; the next start closes it (recovery)")
 
     def _tick_loop(self, period_s: float) -> None:
         timebase = getattr(self.port, "timebase", None)
@@ -634,6 +629,7 @@ class Inspection:
             self.summary["ticket_path"] = self.ticket_path
         with self._lock:
             self.seq.fire(Event.TICKET_DONE, f"ticket: {self.ticket_path or 'none'}")
+        self.wait_record_closed()  # the console's thread: the record is closed when the verdict is given
 
     def _operator(self, event: Event, cause: str) -> None:
         with self._lock:
@@ -771,11 +767,11 @@ class Inspection:
         e = getattr(self, "_pending_entries", None)
         if e is None:
             return "no entries"
-        if e.front_axle_capacity_kg is not None and not e.front_axle_capacity_kg > 0:
-            return "front axle capacity must be positive (kg)"
-        for k, v in e.spring_spacing_m.items():
-            if not (isinstance(v, (int, float)) and 0.3 < v < 2.0):
-                return f"spring spacing of {k} must be between 0.3 and 2.0 m, got {v!r}"
+        for name, rng in ENTRY_RANGES.items():  # the console's and the scenarios' ranges (model.entry_ranges)
+            value = getattr(e, name)
+            for k, v in (value.items() if isinstance(value, Mapping) else [("", value)]):
+                if v is not None and v not in rng:
+                    return f"{rng.what}{f' of {k}' if k else ''} must be {rng.text}, got {v!r}"
         return None
 
     def guard_deck_level(self) -> str | None:
@@ -1046,11 +1042,11 @@ class Inspection:
         reasons = self._coverage_reasons()
         if reasons:
             self.not_assessed = reasons
-            self.verdict = NOT_ASSESSED
+            self.verdict = Verdict.NOT_ASSESSED
 
     def _entries_rejected_by(self, result: Any) -> EntriesRejected | None:
         """An analysis that stopped at the entries (not at the vehicle or the data) sends them back."""
-        if result is None or self.result is None or self.verdict != NOT_ASSESSED:
+        if result is None or self.result is None or self.verdict is not Verdict.NOT_ASSESSED:
             return None
         get = result.get if isinstance(result, Mapping) else lambda k: getattr(result, k, None)
         reason = str(get("reason") or "")
@@ -1074,25 +1070,27 @@ class Inspection:
             if not hasattr(error, "user_message"):
                 log.error("analysis failed: %s", msg, exc_info=error)
             self.not_assessed = [f"analysis: {msg}"]
-            self.verdict = NOT_ASSESSED
+            self.verdict = Verdict.NOT_ASSESSED
             return
         self.result = result
         get = result.get if isinstance(result, Mapping) else lambda k: getattr(result, k, None)
-        v = get("verdict")
-        self.verdict = str(getattr(v, "value", v) or "unknown")
+        try:
+            self.verdict = Verdict.parse(get("verdict"))
+        except ValueError:  # an analysis that names no verdict has not assessed the vehicle
+            self.verdict = Verdict.NOT_ASSESSED
         deck_fail = self._deck_near_lift(get("limit_g") or getattr(get("limit"), "limit_g", None))
         if deck_fail is not None:
             model_says = get("reason") if get("assessed") is False else f"the analysis gave {self.verdict}"
-            self.verdict = "FAIL"
+            self.verdict = Verdict.FAIL
             self.verdict_notes = [deck_fail, f"analysis: {model_says}"]
             return
-        if get("assessed") is False or self.verdict.upper() == "NOT_ASSESSED":
-            self.verdict = NOT_ASSESSED
+        if get("assessed") is False or not self.verdict.decided:
+            self.verdict = Verdict.NOT_ASSESSED
             self.not_assessed = [f"analysis: {get('reason') or 'the roll model does not cover this vehicle'}"]
             return
         held = [NO_PASS_AFTER[g.ended_by] for g in self._groups if g.tilt is not None and g.ended_by in NO_PASS_AFTER]
-        if held and self.verdict.upper() == "PASS":
-            self.verdict = "REFER"
+        if held and self.verdict is Verdict.PASS:
+            self.verdict = Verdict.REFER
             self.verdict_notes = [f"PASS withheld: {held[0]}"]
 
     def _deck_near_lift(self, limit_g: float | None) -> str | None:
@@ -1121,29 +1119,71 @@ class Inspection:
     def _flush_samples(self) -> None:
         """Wait until the raw samples queued so far are in the log (a seal must not be followed by more). A flush
         that fails means this inspection lost samples: it gets no verdict (``_log_lost``)."""
+        lost = self._samples_lost()
+        if lost and self.inspection_id is not None and not self._log_lost:
+            self._log_lost = lost
+
+    def _samples_lost(self) -> str | None:
+        """Flush the raw-sample sink: None when every sample queued so far is in the log (or the failed log's
+        trip already says they are not), else why the last ones are lost."""
         flush = getattr(self.daq.sink, "flush", None)
         if flush is None or self.daq.log_error:
-            return
+            return None
         try:
             flush()
         except StationError as exc:  # the writer failed meanwhile: the Daq trips on the next sample
             log.error("raw samples not flushed before the seal: %s", exc.user_message)
-            if self.inspection_id is not None and not self._log_lost:
-                self._log_lost = f"the last samples could not be written ({exc.user_message})"
+            return f"the last samples could not be written ({exc.user_message})"
+        return None
 
     def _finish_record(self, outcome: str, summary: Mapping[str, Any]) -> None:
-        if self.log_store is not None and self.inspection_id is not None:
-            if hasattr(self.daq.sink, "context"):  # a closed record takes no more samples: none after its seal
-                self.daq.sink.context = None  # type: ignore[union-attr]
-            self._flush_samples()
-            try:
-                rec = self.recording() if any(g.zero_high_n is not None for g in self._groups) else None
-                self.log_store.close(self.inspection_id, rec, {"outcome": outcome, **summary})
-            except StationError as exc:
-                self._event("info", f"log: {exc.user_message}")
-            except Exception as exc:  # noqa: BLE001 - a failing database (locked, full) must not undo the abort
-                log.error("inspection %s not closed in the log: %s", self.inspection_id, exc)
-                self._event("info", f"log: the inspection could not be closed in the log: {str(exc).splitlines()[0]}")
+        """End the record: no more samples go to it from now; the flush and the close (they wait for the
+        database) run on a thread of their own, since an abort that ends when the deck is level runs on the
+        acquisition thread, and an action holds the sequencer's lock that thread takes. ``wait_record_closed``."""
+        if self.log_store is None or self.inspection_id is None:
+            return
+        if hasattr(self.daq.sink, "context"):  # a closed record takes no more samples: none after its seal
+            self.daq.sink.context = None  # type: ignore[union-attr]
+        rec = self.recording() if any(g.zero_high_n is not None for g in self._groups) else None
+        closer = threading.Thread(
+            target=self._close_record,
+            args=(self.inspection_id, rec, {"outcome": outcome, **summary}),
+            name=f"close-inspection-{self.inspection_id}",
+            daemon=True,
+        )
+        with self._closers_lock:
+            self._closers = [t for t in self._closers if t.is_alive()] + [closer]
+        closer.start()
+
+    def _close_record(self, iid: int, rec: Recording | None, summary: dict[str, Any]) -> None:
+        """The closer's thread: the samples into the log (or the loss recorded, in an event and the record's
+        reason), then the record closed and sealed."""
+        assert self.log_store is not None
+        lost = self._samples_lost()
+        if lost:
+            self._event("log", f"raw samples of this inspection lost: {lost}", inspection_id=iid)
+            if summary.get("outcome") == "aborted":
+                summary["reason"] = f"{summary.get('reason') or 'aborted'}; raw samples lost: {lost}"
+            else:
+                summary["not_assessed"] = [*(summary.get("not_assessed") or []), f"raw samples lost: {lost}"]
+        try:
+            self.log_store.close(iid, rec, summary)
+        except StationError as exc:
+            self._event("info", f"log: {exc.user_message}", inspection_id=iid)
+        except Exception as exc:  # noqa: BLE001 - a failing database (locked, full) must not undo the abort
+            log.error("inspection %s not closed in the log: %s", iid, exc)
+            text = f"log: the inspection could not be closed in the log: {str(exc).splitlines()[0]}"
+            self._event("info", text, inspection_id=iid)
+
+    def wait_record_closed(self, timeout_s: float = 60.0) -> bool:
+        """Wait (host s) until every ended record is closed in the log (flushed, sealed or its failure logged);
+        False if one is still being closed. Never call it on the acquisition thread."""
+        end = time.monotonic() + timeout_s
+        with self._closers_lock:
+            closers = list(self._closers)
+        for t in closers:
+            t.join(max(0.0, end - time.monotonic()))
+        return not any(t.is_alive() for t in closers)
 
     # --- results --------------------------------------------------------------------------------
     def _coverage_reasons(self) -> list[str]:
@@ -1373,12 +1413,14 @@ class Inspection:
             except StationError as exc:
                 self._event("info", f"log: {exc.user_message}")
 
-    def _event(self, kind: str, text: str) -> None:
+    def _event(self, kind: str, text: str, inspection_id: int | None = None) -> None:
+        """Show and log an event, of ``inspection_id`` (default: the inspection under way)."""
         t = self.daq.latest().t_s
         self._events.append(EventView(t, kind, text))
-        if self.log_store is not None and self.inspection_id is not None:
+        iid = self.inspection_id if inspection_id is None else inspection_id
+        if self.log_store is not None and iid is not None:
             try:
-                self.log_store.event(self.inspection_id, t, kind, text)
+                self.log_store.event(iid, t, kind, text)
             except StationError as exc:
                 log.error("event not logged: %s", exc.user_message)
 
@@ -1489,7 +1531,6 @@ def _plain(obj: Any) -> Any:
 
 
 __all__ = [
-    "AnalysisUnavailable",
     "Inspection",
     "InspectionConfig",
     "InspectionLog",
@@ -1651,7 +1692,8 @@ class RepositoryLog:
         self._events.put(None)
         self._worker.join(5.0)
         if len(self.pending) and self.write_pending() is not None:
-            where = "in " + str(self.pending.path) if not self.pending.file_failed else "in memory only: lost"
+            on_file = self.pending.path is not None and not self.pending.file_failed  # no file for a non-SQLite log
+            where = f"in {self.pending.path}" if on_file else "in memory only: lost"
             log.error("%d event(s) the log could not take are %s", len(self.pending), where)
 
     def recover_open(self) -> list[int]:
@@ -1665,7 +1707,7 @@ class RepositoryLog:
         ids = list(self.repo.open_inspections())
         for i in ids:
             self.repo.add_event(i, "recovery", "station restarted with this inspection open", severity="warning")
-            tk.close_with_record(self.repo, i, "ABORTED", "the station stopped during the inspection (restart)")
+            tk.close_with_record(self.repo, i, Verdict.ABORTED, "the station stopped during the inspection (restart)")
         return ids
 
     def close_left_open(self, keep: int | None) -> list[int]:
@@ -1675,7 +1717,8 @@ class RepositoryLog:
 
         ids = [i for i in self.repo.open_inspections() if i != keep]
         for i in ids:
-            tk.close_with_record(self.repo, i, "ABORTED", "it ended while the log could not be written (no verdict)")
+            reason = "it ended while the log could not be written (no verdict)"
+            tk.close_with_record(self.repo, i, Verdict.ABORTED, reason)
         return ids
 
     def begin(self, meta: Mapping[str, Any]) -> int:
@@ -1717,6 +1760,11 @@ class RepositoryLog:
     def _event_now(self, ev: PendingEvent, late: bool = False) -> None:
         sev = "warning" if ev.kind == "trip" else "info"
         text = ev.text + (f" [logged late: the log could not take it at {ev.at:%H:%M:%S} UTC]" if late else "")
+        has_event = getattr(self.repo, "has_event", None)
+        if late and has_event is not None and has_event(
+            ev.inspection_id, ev.kind, ev.at, (text, f"inspection {ev.inspection_id}: {text}")
+        ):
+            return  # a replay cut short (a crash) wrote it already: a kept event goes in once
         try:
             self.repo.add_event(ev.inspection_id, ev.kind, text, t_s=ev.t_s, at=ev.at, severity=sev)
         except StationError:  # sealed already: the event stays at station level
@@ -1754,10 +1802,10 @@ class RepositoryLog:
 
         # every outcome is sealed, with a ticket (not printed) recording what was measured
         if summary.get("outcome") == "aborted":
-            tk.close_with_record(self.repo, inspection_id, "ABORTED", summary.get("reason") or "aborted")
+            tk.close_with_record(self.repo, inspection_id, Verdict.ABORTED, summary.get("reason") or "aborted")
         else:
             reason = "; ".join(summary.get("not_assessed") or []) or "no verdict"
-            tk.close_with_record(self.repo, inspection_id, "NOT_ASSESSED", reason)
+            tk.close_with_record(self.repo, inspection_id, Verdict.NOT_ASSESSED, reason)
 
     def ticket_writer(self, recording: Recording, result: Any, summary: Mapping[str, Any]) -> str | None:
         """Store entries, strip events and result; close, seal and print the ticket to ``ticket_dir``."""
@@ -1833,9 +1881,12 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any], extras: Mappin
 
     a = summary.get("analysis") or {}
     a = a if isinstance(a, Mapping) else {}
-    verdict = str(summary.get("verdict") or NOT_ASSESSED).upper().replace(" ", "_")
-    if verdict not in ("PASS", "FAIL", "REFER"):
-        verdict = "NOT_ASSESSED"
+    try:
+        verdict = Verdict.parse(summary.get("verdict"))
+    except ValueError:  # no verdict in the summary: the ticket says NOT ASSESSED
+        verdict = Verdict.NOT_ASSESSED
+    if not verdict.decided:
+        verdict = Verdict.NOT_ASSESSED
     groups = tuple(
         tk.TicketGroup(
             name=GROUP_LABELS.get(g["name"], g["name"]),
@@ -1864,7 +1915,7 @@ def ticket_data(recording: Recording, summary: Mapping[str, Any], extras: Mappin
         vehicle_class=str(recording.inspection.get("vehicle_class", "general")),
         verdict=verdict,
         reason="; ".join(summary.get("not_assessed") or summary.get("verdict_notes") or [])
-        or (None if verdict != "NOT_ASSESSED" else "no verdict"),
+        or (None if verdict is not Verdict.NOT_ASSESSED else "no verdict"),
         groups=groups,
         threshold_g=a.get("threshold_g"),
         threshold_lo_g=a.get("threshold_lo_g", interval[0]),
@@ -1945,14 +1996,16 @@ def run_auto(
     timebase = getattr(insp.port, "timebase", None)
     if timebase is None or not getattr(timebase, "gated", False):
         _run_auto(insp, mover, entries, vehicle_id, vehicle_class, operator, step_timeout_s, repeat_tilts)
+        insp.submit_entries(entries)
     else:
         with timekeeping(timebase):
             while timebase.now_s() < AUTO_START_S - 1e-9:  # the same start in data time, however long start-up took
                 timebase.sleep_s(AUTO_START_S - timebase.now_s())
             sleep = timebase.sleep_s
             _run_auto(insp, mover, entries, vehicle_id, vehicle_class, operator, step_timeout_s, repeat_tilts, sleep)
-    # off the clock: the analysis takes host seconds, and the deck need not wait for it (nothing is measured now)
-    insp.submit_entries(entries)
+            # still on the clock, not sleeping: data time stands still while the analysis takes host seconds, so
+            # the deck does not run on beside it for nothing (nothing is measured now; no watchdog can starve)
+            insp.submit_entries(entries)
     return insp.result_summary()
 
 

@@ -90,6 +90,12 @@ STILL_CREEP_FRACTION = 0.15
 CREEP_MEAN_N = 10  # load samples (0.1 s) in the moving mean of the constant-angle creep checks
 STILL_REF_N = 25  # load samples (0.25 s) averaged for a hold's own reference, once the deck has stopped
 CREEP_REF_S = 0.25  # the tilt's creep references: the load means of this last part of the standstill window (s)
+# On the way down the deck passes the angles of the way up again, where the load transfer was the same (give or take
+# the suspension's hysteresis): the moving mean is held to the way up's loads at the same angle (bins of
+# PASS_BIN_RAD, three around the angle), within STILL_CREEP_FRACTION of the thresholds, once the deck is
+# PASS_MARGIN_RAD below the highest angle it reached on the way up.
+PASS_BIN_RAD = 0.05 * DEG
+PASS_MARGIN_RAD = 0.1 * DEG
 
 # Causes after which the drive cannot be trusted to receive a quick stop: every other channel is used too.
 SAFE_STOP_ON = frozenset({TripCause.HEARTBEAT_DRIVE})
@@ -418,7 +424,7 @@ def guard_creep(
     if expected > 0 and abs(total_n - expected) / expected > cfg.creep_total_frac * scale:
         return Trip(TripCause.CREEP, f"scale total {total_n:.0f} N, expected {expected:.0f} N")
     if math.isfinite(front_share) and abs(front_share - ref_front_share) > cfg.creep_front_share * scale:
-        return Trip(TripCause.CREEP, f"front/rear load split moved from {ref_front_share:.3f} to {front_share:.3f}")
+        return Trip(TripCause.CREEP, f"front/rear load split moved from {ref_front_share:.4f} to {front_share:.4f}")
     return None
 
 
@@ -496,6 +502,16 @@ class _TiltWatch:
     still: bool = False  # the deck holds its angle
     still_n: int = 0  # samples in the hold's reference so far
     still_sum: tuple[float, float] = (0.0, 0.0)
+    # the way up: bin of the angle (PASS_BIN_RAD) -> [sum of cos-corrected totals N, sum of front shares, samples]
+    up: dict[int, list[float]] = field(default_factory=dict)
+    top_rad: float = -math.inf  # the highest angle of the way up so far
+
+    def up_ref(self, angle_rad: float) -> tuple[float, float] | None:
+        """The way up's mean (cos-corrected total N, front share) around ``angle_rad``; None if it has none."""
+        k = int(angle_rad / PASS_BIN_RAD)
+        bins = [b for b in (self.up.get(k - 1), self.up.get(k), self.up.get(k + 1)) if b is not None]
+        n = sum(b[2] for b in bins)
+        return (sum(b[0] for b in bins) / n, sum(b[1] for b in bins) / n) if n else None
 
     def hold(self, on: bool) -> None:
         self.still, self.still_n, self.still_sum = on, 0, (0.0, 0.0)
@@ -723,19 +739,33 @@ class SafetyMonitor:
     def _creep_still(self, state: DeckState, w: _TiltWatch) -> Trip | None:
         """The constant-angle creep checks on the moving mean of the scale total (cos-corrected) and the front
         share: with the deck level (the ramp's first and last level_tol_rad, and after the tilt) against the
-        tilt's references, in the hold against the hold's own."""
+        tilt's references, in the hold against the hold's own, on the way down against the way up at the same
+        angle (the same load transfer)."""
         ld, a = state.loads, state.angle_rad
         if not (math.isfinite(a) and math.isfinite(ld.front_share)):
             return None
-        w.mean.append((ld.total_n / math.cos(a), ld.front_share))
+        total_c = ld.total_n / math.cos(a)
+        w.mean.append((total_c, ld.front_share))
         level = is_level(a, self.cfg.level_tol_rad)
-        if len(w.mean) < CREEP_MEAN_N or not (level or w.still):
+        ramp = not (level or w.still or w.after)
+        if ramp and a >= w.top_rad:  # the way up, at an angle it had not reached: its loads there
+            w.top_rad = a
+            b = w.up.setdefault(int(a / PASS_BIN_RAD), [0.0, 0.0, 0])
+            b[0], b[1], b[2] = b[0] + total_c, b[1] + ld.front_share, b[2] + 1
+            return None
+        down = ramp and a < w.top_rad - PASS_MARGIN_RAD
+        if len(w.mean) < CREEP_MEAN_N or not (level or w.still or down):
             return None
         total = sum(m[0] for m in w.mean) / CREEP_MEAN_N
         front = sum(m[1] for m in w.mean) / CREEP_MEAN_N
         if level:  # at the start of the ramp, at its end, and after the tilt: against where the vehicle stood
             ref = (w.ref_total_n, w.ref_front_share)
             where = "after the tilt, the deck level: the tilt is not kept" if w.after else "with the deck level"
+        elif down:  # the way down: against the way up at the same angle
+            up = w.up_ref(a)
+            if up is None:
+                return None
+            ref, where = up, f"on the way down, against the way up at {a / DEG:.2f} deg"
         else:
             if w.still_n < STILL_REF_N:  # the hold's own reference: the first samples once the deck stopped
                 w.still_n += 1

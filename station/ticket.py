@@ -18,7 +18,7 @@ import shutil
 import subprocess
 import textwrap
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime, timedelta
@@ -110,7 +110,7 @@ class TicketData:
 
     def __post_init__(self) -> None:
         try:
-            v = Outcome(str(self.verdict).upper())
+            v = Outcome.parse(self.verdict)
         except ValueError:
             raise TicketError(
                 f"ticket: unknown verdict {self.verdict!r}", f"use one of {', '.join(o.value for o in Outcome)}"
@@ -466,13 +466,6 @@ def make_backend(name: str, **options: Any) -> PrinterBackend:
         raise PrintError(f"printer backend {name!r}: bad options ({exc})") from None
 
 
-def backend_from_config(cfg: Mapping[str, Any]) -> PrinterBackend:
-    """From a station config table like ``{backend = "file", directory = "tickets"}``."""
-    opts = dict(cfg)
-    name = str(opts.pop("backend", "file"))
-    return make_backend(name, **opts)
-
-
 def print_now(backend: PrinterBackend, job: PrintJob) -> PrintOutcome:
     """Print and report; never raises (the outcome says what went wrong)."""
     try:
@@ -518,10 +511,6 @@ class IssuedTicket:
 
 def job_name(inspection_id: int, suffix: str = "") -> str:
     return f"ticket-{inspection_id:06d}{suffix}"
-
-
-def _pdf_path(outcome: PrintOutcome) -> str | None:
-    return next((p for p in outcome.paths if p.endswith(".pdf")), None)
 
 
 def issue_ticket(

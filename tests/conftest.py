@@ -4,12 +4,27 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
 from tests.pg_cluster import PgCluster, PgUnavailable
 
 _db_numbers = itertools.count(1)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Before any test process starts (in xdist's controller, or the one process): compile the roll model's numba
+    kernels into their cache where nothing was compiled since model/kernel.py last changed (~30 s of CPU, once per
+    checkout), so that no worker, and no station subprocess a test starts, compiles them within a test's budget."""
+    if hasattr(config, "workerinput"):
+        return
+    from model.rollmodel import kernels_compiled
+    from model.rollover import compile_kernels
+    from model.vehicle import load_vehicle_toml
+
+    if not kernels_compiled():
+        compile_kernels(load_vehicle_toml(Path(__file__).resolve().parents[1] / "config" / "vehicles" / "test1.toml"))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -16,14 +16,20 @@ from model.analysis import (
     analyse,
     invert_zs3,
     limit_for,
-    model_slopes,
-    threshold_interval,
+    measured_slope,
+    threshold_intervals,
     verdict_for,
 )
-from model.estimate import estimate_vehicle
+from model.estimate import (
+    FIFTH_WHEEL_AHEAD_PREC_M,
+    FIFTH_WHEEL_AHEAD_TYPICAL_M,
+    WHEELBASE_PREC_M,
+    WHEELBASE_TYPICAL_M,
+    estimate_vehicle,
+)
 from model.recording import OperatorEntries, Recording, loads_recording
 from model.rollover import first_lift_many
-from model.synthetic import SensorErrors, simulate_recording
+from model.synthetic import SensorErrors, simulate_recording, with_friction_on_lowering
 from model.units import DEG
 from model.vehicle import Vehicle, load_vehicle_toml
 
@@ -84,47 +90,86 @@ def test_rigid_height_counts_the_compliance_twice_the_model_consistent_does_not(
     assert r.threshold_rigid_cg_g is not None and r.threshold_rigid_cg_g < 0.95 * true_a
     lo, hi = r.interval_g
     assert lo < r.threshold_g < hi
-    assert r.worst_case_g[0] < lo and hi < r.worst_case_g[1]  # the report's worst-case sum is wider
+    assert r.consistency is not None
+    if r.consistency.consistent:
+        assert r.worst_case_g[0] < lo and hi < r.worst_case_g[1]  # the report's worst-case sum is wider
+    else:  # the catalogue springs are not Test #1's: the groups disagree and the interval spans both readings
+        assert lo <= min(r.consistency.single_thresholds_g) and max(r.consistency.single_thresholds_g) <= hi
     effects = [t.effect_g for t in r.tornado if math.isfinite(t.effect_g)]
     assert effects == sorted(effects, reverse=True) and len(effects) >= len(r.tornado) - 2  # largest first
 
 
-@pytest.mark.timeout(900)
-def test_interval_covers_the_truth_in_about_95_percent_of_trials() -> None:
-    """400 true vehicles drawn from the stated precisions around what the station estimates, each measured
-    (its tilt slopes, with the fit's standard error), each analysed by the station's own interval code."""
+def _imperfect_truth(
+    station_vehicle: Vehicle, params: list[tuple[str, float]], ws3_base_rel: float, rng: np.random.Generator
+) -> Vehicle:
+    """A true vehicle around what the station estimates: every uncertain input drawn from its stated precision
+    (so its springs within their catalogue precision), ZS3 within 5%, and the fifth-wheel load split between the
+    tractor axles by the statics of a kingpin and wheelbase drawn from their typical entries (so a frame-carried
+    load WFR of its own; WS3 keeps the rest of its precision)."""
+    sig = np.array([p for _, p in params]) / 1.96
+    kw: dict[str, object] = {}
+    for (k, _), e in zip(params, rng.standard_normal(len(params)) * sig, strict=True):
+        x = getattr(station_vehicle, k)
+        kw[k] = x.scaled(1 + e) if hasattr(x, "scaled") else x * (1 + e)
+    e_ahead = FIFTH_WHEEL_AHEAD_TYPICAL_M + FIFTH_WHEEL_AHEAD_PREC_M / 1.96 * rng.standard_normal()
+    wheelbase = WHEELBASE_TYPICAL_M + WHEELBASE_PREC_M / 1.96 * rng.standard_normal()
+    w5 = (kw["WAXL2"] - kw["WU2"] - kw["WS2"]) / (1 - e_ahead / wheelbase)  # type: ignore[operator]
+    kw["WS3"] = (w5 + kw["WAXL3"] - kw["WU3"]) * (1 + ws3_base_rel / 1.96 * rng.standard_normal())  # type: ignore[operator]
+    kw["ZS3"] = station_vehicle.ZS3 * (1 + 0.05 * rng.standard_normal())
+    return station_vehicle.with_values(**kw)
+
+
+COVERAGE_TRIALS = 400
+
+
+def coverage_study(n: int) -> tuple[int, int, int]:
+    """(trials whose interval contains the true threshold, trials whose groups disagreed, trials with friction on
+    the lowering pass) of `n` trials of the coverage study (the test below)."""
     base = load_vehicle_toml(VEHICLES / "test2.toml")
     rec = simulate_recording(base, ENTRIES, seed=1)
     est = estimate_vehicle(rec.groups, ENTRIES, {"trailer": 2.5, "tractor_rear": 1.9})
     station_vehicle = est.vehicle.with_values(ZS3=base.ZS3)
     params = _uncertain_parameters(est)
+    ws3 = est.parameters["WS3"]
+    share_rel = station_vehicle.W5 * est.parameters["fifth_wheel_rear_share"].precision_rel / station_vehicle.WS3
+    ws3_base_rel = math.sqrt(max(ws3.precision_rel**2 - share_rel**2, 0.0))
     opts = AnalysisOptions(mc_samples=120)
     rng = np.random.default_rng(2026)
-    sig = np.array([p for _, p in params]) * opts.sigma_per_precision
     truths: list[Vehicle] = []
-    while len(truths) < 400:
-        eps = rng.standard_normal(len(params)) * sig
-        changes = {name: float(e) for (name, _), e in zip(params, eps, strict=True)}
-        kw = {}
-        for k, e in changes.items():
-            x = getattr(station_vehicle, k)
-            kw[k] = x.scaled(1 + e) if hasattr(x, "scaled") else x * (1 + e)
-        kw["ZS3"] = base.ZS3 * (1 + 0.05 * rng.standard_normal())
+    measured: list[dict[str, tuple[float, float]]] = []
+    friction = 0
+    while len(truths) < n:
         try:
-            truths.append(station_vehicle.with_values(**kw))
+            truth = _imperfect_truth(station_vehicle, params, ws3_base_rel, rng)
         except ValueError:
             continue
+        err = SensorErrors(tilt_offset_deg=float(rng.normal(0.0, 0.15)), tilt_lag_s=float(rng.uniform(0.0, 1.2)))
+        rec = simulate_recording(truth, ENTRIES, errors=err, seed=len(truths))
+        if rng.random() < 0.5:
+            rec = with_friction_on_lowering(rec, float(rng.uniform(0.0, 0.08)))
+            friction += 1
+        slopes = {g: measured_slope(_group_cg(rec, rec.group(g), opts)) for g in TILTED}  # type: ignore[arg-type]
+        measured.append({g: (m.value, m.se) for g, m in slopes.items()})
+        truths.append(truth)
     true_a = first_lift_many(truths).ay_g
-    true_slopes = model_slopes(truths, THETAS)
-    se = 0.002
-    covered = 0
-    for k in range(len(truths)):
-        meas = {
-            g: (float(true_slopes[k, j] + rng.normal(0, se)), se) for j, g in enumerate(("tractor_rear", "trailer"))
-        }
-        res = threshold_interval(station_vehicle, params, meas, THETAS, opts, rng)
-        covered += res.interval_g[0] <= true_a[k] <= res.interval_g[1]
-    assert 0.92 * 400 <= covered <= 0.98 * 400
+    intervals = []
+    for k in range(0, len(measured), 10):  # ten trials' draws to a batch solve
+        intervals += threshold_intervals(station_vehicle, params, measured[k : k + 10], THETAS, opts, rng)
+    covered = sum(r.interval_g[0] <= a <= r.interval_g[1] for r, a in zip(intervals, true_a, strict=True))
+    flagged = sum(r.consistency is not None and not r.consistency.consistent for r in intervals)
+    return covered, flagged, friction
+
+
+@pytest.mark.timeout(900)
+def test_interval_covers_the_truth_in_about_95_percent_of_trials() -> None:
+    """400 true vehicles drawn around what the station estimates (_imperfect_truth), each inspected with a deck's
+    imperfections at realistic rates: load noise (0.05% FS a cell), a tilt-sensor offset (0.15 deg, 1 sigma), a
+    first-order lag of 0-1.2 s (up to 0.3 deg at 0.25 deg/s), and in half of the trials friction on the lowering
+    pass (a band of 0-8% of the load transfer: down slope up to ~5% low). The station's own code measures each
+    tilt's slopes (model.cg, measured_slope) and computes the interval as `analyse` does (threshold_intervals: the
+    groups' consistency test and its widening included); the interval contains the true threshold in 92-98%."""
+    covered, flagged, friction = coverage_study(COVERAGE_TRIALS)
+    assert 0.92 * COVERAGE_TRIALS <= covered <= 0.98 * COVERAGE_TRIALS, (covered, flagged, friction)
 
 
 def test_the_limits_the_station_applied_come_with_the_recording(truth: Vehicle) -> None:

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from model.analysis import AnalysisOptions, analyse
-from model.recording import OperatorEntries, Recording, TiltSamples
+from model.recording import OperatorEntries
 from model.rollover import first_lift_many
-from model.synthetic import SensorErrors, simulate_recording
+from model.synthetic import SensorErrors, simulate_recording, with_friction_on_lowering
 from model.vehicle import Vehicle, load_vehicle_toml
 
 VEHICLES = Path(__file__).resolve().parents[1] / "config" / "vehicles"
@@ -53,45 +53,6 @@ def test2() -> Vehicle:
 
 def true_threshold(v: Vehicle) -> float:
     return float(first_lift_many([v]).ay_g[0])
-
-
-def with_friction_on_lowering(rec: Recording, band_rel: float, dead_share: float = 0.4) -> Recording:
-    """The lowering pass as a suspension with Coulomb friction reads it: when the motion reverses, the springs lock
-    and the high-side load stays where it was until the friction band is crossed (over the first `dead_share` of
-    the lowering), then follows the elastic curve offset by the band. The tilting pass is elastic."""
-    groups = []
-    for g in rec.groups:
-        if g.tilt is None:
-            groups.append(g)
-            continue
-        t = g.tilt
-        hf, hr = np.array(t.high_front_n), np.array(t.high_rear_n)
-        lf, lr = np.array(t.low_front_n), np.array(t.low_rear_n)
-        down = np.array([d == "down" for d in t.direction])
-        idx = np.flatnonzero(down)
-        transfer = float((hf + hr)[: 10].mean() - (hf + hr).min())
-        band = band_rel * transfer
-        k_dead = int(dead_share * len(idx))
-        ramp = np.ones(len(idx))
-        ramp[:k_dead] = np.linspace(0.0, 1.0, k_dead)
-        add = np.zeros(len(hf))
-        add[idx] = -band * ramp  # friction holds the high side down while the deck lowers
-        hf, hr, lf, lr = hf + 0.5 * add, hr + 0.5 * add, lf - 0.5 * add, lr - 0.5 * add
-        groups.append(
-            dataclasses.replace(
-                g,
-                tilt=TiltSamples(
-                    t_s=t.t_s,
-                    theta_deg=t.theta_deg,
-                    high_front_n=tuple(map(float, hf)),
-                    high_rear_n=tuple(map(float, hr)),
-                    low_front_n=tuple(map(float, lf)),
-                    low_rear_n=tuple(map(float, lr)),
-                    direction=t.direction,
-                ),
-            )
-        )
-    return dataclasses.replace(rec, groups=tuple(groups))
 
 
 def test_the_tilt_plots_travel_with_the_result_across_processes(test2: Vehicle) -> None:
@@ -198,6 +159,80 @@ def test_the_softer_tractor_spring_of_test1_is_caught() -> None:
     assert r.consistency is not None and not r.consistency.consistent
     d = r.to_dict()["consistency"]
     assert d["suspect"] and d["suspect_change_rel"] is not None and d["single_thresholds_g"]
+
+
+LIMIT_G = 0.35  # the general class's limit (the verdict a trial is judged by)
+STUDY_TRIALS = 30  # per case; the case the station cannot see runs fewer (it is a known shortfall, not a bound)
+STUDY_OPTS = AnalysisOptions(mc_samples=60, tornado=False)
+
+
+def random_vehicle(base: Vehicle, rng: np.random.Generator) -> Vehicle:
+    """A vehicle around `base`: its CG height, spacings, roll centres and trailer spring off by a few percent (the
+    station's catalogue roll centres are then off by that much plus what they already are)."""
+    n = rng.standard_normal
+    return base.with_values(
+        ZS3=base.ZS3 * (1 + 0.06 * n()),
+        S2=base.S2 * (1 + 0.03 * n()),
+        S3=base.S3 * (1 + 0.03 * n()),
+        HR2=base.HR2 * (1 + 0.025 * n()),
+        HR3=base.HR3 * (1 + 0.025 * n()),
+        spring3=base.spring3.scaled(1 + 0.07 * n()),
+    )
+
+
+def misidentified_spring_trials(name: str, factor: float, n: int, seed: int) -> list[dict[str, object]]:
+    """`n` inspections of random vehicles around `name` whose tractor rear spring is `factor` x the one the
+    operator enters (everything else entered true), with load noise, a tilt offset (0.1 deg, 1 sigma) and a lag
+    (0-1.2 s), each analysed by the station. Per trial: flagged (the groups disagree, a suspect entry is named and
+    the interval covers the truth), harmless (no flag, the threshold within 3% of the truth and no verdict the
+    truth contradicts: PASS only at a true threshold >= the limit, FAIL only below it; REFER is never wrong)."""
+    base = load_vehicle_toml(VEHICLES / f"{name}.toml")
+    rng = np.random.default_rng(seed)
+    results, reals = [], []
+    for _ in range(n):
+        v = random_vehicle(base, rng)
+        real = v.with_values(spring2=v.spring2.scaled(factor))
+        err = SensorErrors(tilt_offset_deg=float(rng.normal(0.0, 0.1)), tilt_lag_s=float(rng.uniform(0.0, 1.2)))
+        rec = simulate_recording(real, truth_entries(v), errors=err, seed=int(rng.integers(1 << 30)))
+        results.append(analyse(rec, options=STUDY_OPTS))
+        reals.append(real)
+    out = []
+    for r, truth in zip(results, first_lift_many(reals).ay_g, strict=True):  # one batch solve for the truths
+        assert r.assessed and r.consistency is not None, r.reason
+        covers = r.interval_g[0] <= truth <= r.interval_g[1]
+        wrong = (r.verdict == "PASS" and truth < LIMIT_G) or (r.verdict == "FAIL" and truth >= LIMIT_G)
+        flagged = not r.consistency.consistent and r.consistency.suspect is not None and covers
+        harmless = r.consistency.consistent and abs(r.threshold_g / truth - 1) <= 0.03 and not wrong
+        out.append({"flagged": flagged, "harmless": harmless, "covers": covers, "wrong": wrong,
+                    "error": float(r.threshold_g / truth - 1)})  # fmt: skip
+    return out
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(
+    ("name", "factor"),
+    [
+        ("test1", 0.7),
+        ("test1", 1.3),
+        ("test2", 1.3),
+        pytest.param(
+            "test2",
+            0.7,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="Test #2's softer tractor spring is invisible to a 6 deg tilt: the group slopes move <1% (within"
+                " the entries' stated precision) while the true threshold drops 2.5%; docs/measurement.md section 4",
+            ),
+        ),
+    ],
+)
+def test_a_misidentified_tractor_spring_is_caught_in_95_percent_of_trials(name: str, factor: float) -> None:
+    """The trial-rate study of issue 10: flagged or harmless (misidentified_spring_trials) in >= 95% of trials."""
+    n = STUDY_TRIALS if (name, factor) != ("test2", 0.7) else 10
+    trials = misidentified_spring_trials(name, factor, n, seed=int(100 * factor) + len(name) + int(name[-1]))
+    caught = sum(bool(t["flagged"] or t["harmless"]) for t in trials)
+    assert not any(t["wrong"] and not t["flagged"] for t in trials)  # no unflagged wrong verdict
+    assert caught >= 0.95 * n, (caught, n, [round(100 * float(t["error"]), 1) for t in trials])  # type: ignore[arg-type]
 
 
 def test_a_supervisor_replaces_an_assumption_with_a_known_value_and_its_source(test2: Vehicle) -> None:

@@ -1,10 +1,10 @@
-"""The simulated drive's CiA 402 state machine table."""
+"""The CiA 402 table (drivers.cia402) and the simulated drive's state machine over it."""
 
 from __future__ import annotations
 
 import pytest
 
-from drivers.jack_drive import state_from_statusword
+from drivers.cia402 import DEVICE_STATES, Cia402State, is_fault, state_from_statusword
 from sim.cia402 import State, command_of, statusword, step
 
 
@@ -50,6 +50,24 @@ def test_commands_that_do_not_apply_change_nothing() -> None:
     assert command_of(0x06) == "SHUTDOWN" and command_of(0x02) == "QUICK STOP"
 
 
-@pytest.mark.parametrize("state", list(State))
+@pytest.mark.parametrize("state", DEVICE_STATES)
 def test_driver_decodes_every_statusword_the_device_sends(state: State) -> None:
-    assert state_from_statusword(statusword(state, internal_limit=True, target_reached=True)) == state.value
+    assert state_from_statusword(statusword(state, internal_limit=True, target_reached=True)) is state
+
+
+def test_one_state_table_for_driver_and_device_with_the_profile_names() -> None:
+    assert State is Cia402State
+    assert [s.value for s in DEVICE_STATES] == [
+        "NOT READY TO SWITCH ON",
+        "SWITCH ON DISABLED",
+        "READY TO SWITCH ON",
+        "SWITCHED ON",
+        "OPERATION ENABLED",
+        "QUICK STOP ACTIVE",
+        "FAULT REACTION ACTIVE",
+        "FAULT",
+    ]
+    assert f"drive in {Cia402State.FAULT}" == "drive in FAULT"  # the names logs and events carry
+    assert state_from_statusword(0x4F7F) is Cia402State.UNKNOWN  # no state has bits 0-3, 6 all set
+    assert [s for s in Cia402State if is_fault(s)] == [Cia402State.FAULT_REACTION_ACTIVE, Cia402State.FAULT]
+    assert is_fault("FAULT") and not is_fault("QUICK STOP ACTIVE")

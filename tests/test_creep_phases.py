@@ -1,9 +1,10 @@
 """Creep at a constant deck angle (issue 14, the creep guard): end to end on the simulated deck.
 
 One simulated station (scenario test1, a 3 deg tilt at 0.5 deg/s, a 3 s hold, lowering at 1 deg/s), the tractor
-group tilted twice: the vehicle creeps at 2 cm/s (1) from the middle of the hold, (2) for 0.7 s in the last
-0.7 deg of the lowering, then stands still again. Each is caught by the constant-angle creep check
-(station.safety.STILL_CREEP_FRACTION) well below the 80 mm the tilt's own threshold needs; the tilt is not kept.
+group tilted three times: the vehicle creeps at 2 cm/s (1) from the middle of the hold, (2) for 0.7 s in the last
+0.7 deg of the lowering, then stands still again, (3) from 2 deg on the way down. Each is caught by the
+constant-angle creep checks (station.safety.STILL_CREEP_FRACTION: the hold, the way down against the way up at the
+same angle, the deck level) well below the 80 mm the tilt's own threshold needs; the tilt is not kept.
 The travel at detection is printed (docs/hardware.md, "Creep: what each phase detects"). No timing is asserted.
 """
 
@@ -75,13 +76,29 @@ def test_creep_during_the_hold_is_caught_within_a_few_cm(station: Station) -> No
 
 def test_creep_in_the_last_part_of_the_lowering_is_caught_at_level(station: Station) -> None:
     """14 mm of creep (2 cm/s for 0.7 s), all of it in the last 0.7 deg of the lowering, then none: below the
-    tilt's own threshold (the field probe found it below every guard), caught once the deck is level (the load
-    transfer is back where it started)."""
+    tilt's own threshold (the field probe found it below every guard), caught on the way down against the way
+    up at the same angle, or once the deck is level (the load transfer is back where it started)."""
     st, insp = station, station.insp
     st.tilt()
     wait(lambda: insp.state is State.LOWERING and st.deck.world.deck_angle_rad < 0.7 * DEG, "the end of the lowering")
     travel, detail = _creep_trip(st, 0.7)
-    print(f"creep in the last 0.7 deg of the lowering detected after {travel * 1000:.0f} mm, at level")
-    assert "deck level" in detail, detail
+    print(f"creep in the last 0.7 deg of the lowering detected after {travel * 1000:.0f} mm ({detail})")
+    assert "deck level" in detail or "on the way down" in detail, detail
     assert travel < 0.03
+    _after_the_trip(st)
+
+
+def test_creep_on_the_way_down_is_caught_before_the_deck_is_level(station: Station) -> None:
+    """2 cm/s from 2 deg on the way down (lowering at 1 deg/s: 40 mm by level, below the tilt's own 80 mm; before
+    the way-down check it was caught only at level): caught off level, against the loads of the way up at the same
+    angle (the same load transfer), within a few cm."""
+    st, insp = station, station.insp
+    st.tilt()
+    wait(lambda: insp.state is State.LOWERING and st.deck.world.deck_angle_rad < 2.0 * DEG, "the lowering under way")
+    travel, detail = _creep_trip(st, None)
+    at_deg = st.deck.world.deck_angle_rad / DEG
+    print(f"creep on the way down detected after {travel * 1000:.0f} mm, deck near {at_deg:.2f} deg ({detail})")
+    assert "on the way down" in detail, detail
+    assert travel < 0.03
+    assert at_deg > 0.5  # well before level
     _after_the_trip(st)

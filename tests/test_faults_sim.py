@@ -373,7 +373,7 @@ def test_a_saturated_channel_is_never_weighed_and_the_group_is_not_assessed(stat
     assert insp.state is State.ENTRIES
     insp.submit_entries(st.ses.scenario.entries)
     summary = insp.result_summary()
-    assert summary["verdict"] == "not assessed"
+    assert summary["verdict"] == "NOT_ASSESSED"
     assert any("tractor rear group not measured" in r and "overload" in r for r in summary["not_assessed"])
     assert not any("overload" in str(g["load_n"]) for g in summary["groups"])
     tractor = next(g for g in summary["groups"] if g["name"] == "tractor_rear")
@@ -469,6 +469,6 @@ def test_samples_the_log_cannot_take_at_the_end_give_no_verdict(tmp_path: Path) 
         sink.flush = failing_flush  # type: ignore[method-assign]
         summary = ses.run(step_timeout_s=600)
         assert abs(ses.inspection.daq.latest().angle_rad) < 0.2 * DEG  # the deck stays where the tilts left it
-    assert summary["verdict"] in ("NOT_ASSESSED", "not assessed"), summary["verdict"]
+    assert summary["verdict"] == "NOT_ASSESSED", summary["verdict"]
     reasons = " ".join(summary.get("not_assessed") or [])
     assert "lost samples" in reasons and "could not be written" in reasons, reasons

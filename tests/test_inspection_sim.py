@@ -25,6 +25,7 @@ import pytest
 
 from model.analysis import analyse
 from model.recording import loads_recording
+from model.rollover import first_lift_many
 from model.units import DEG, G0
 from sim.scenarios import load_scenario, scenario_names
 from station.cli.inspect import SimSession, inspection_config_from
@@ -146,17 +147,15 @@ def _max_up_angle_deg(db: str, group_id: int) -> float:
         con.close()
 
 
-# lifts_below_max's snap-through is a drop of the high-side share in a vehicle whose trend reaches lift inside the
-# deck's range: the monitor calls it a wheel lift (high-side load), not a cargo shift (station.safety.shift_or_lift),
-# so the deck's own FAIL is given. Known simulator problem (not strict): after the tractor group's snap the simulated
-# pads put its whole load on the high-side cells (low cells ~0 N, share 1.000, through the lowering); that uphill
-# jump trips a cargo shift and makes the indicator's channels read noisy, and when those flags fall inside the kept
-# window the tractor's tilt is dropped and the inspection ends NOT ASSESSED instead of FAIL (2 runs of 3 passed).
-SIM_PADS_AFTER_SNAP = "sim pads after the tractor's snap-through read all load on the high side (sim/pad_loads.py)"
-SCENARIO_PARAMS = [
-    pytest.param(n, marks=pytest.mark.xfail(reason=SIM_PADS_AFTER_SNAP, strict=False)) if n == "lifts_below_max" else n
-    for n in scenario_names()
-]
+# lifts_below_max: the trailer group's body snaps over on its soft springs at 2.27 and 2.34 deg (its high-side
+# share falls 0.364 -> 0.339 -> 0.299) in a vehicle whose trend reaches lift inside the deck's range: the monitor
+# calls it a wheel lift (high-side load), not a cargo shift (station.safety.shift_or_lift), and the deck's own FAIL
+# is given. The tractor group snaps at the same angles by far less (0.370 -> 0.365 -> 0.354, a third of the 0.03
+# cargo-shift step each) with its lift far beyond the deck's range: it tilts to the angle (its tilt data give an
+# apparent CG no vehicle has, so the model does not assess it; the trailer's stop decides). The old xfail here was
+# a simulator problem since fixed (its pads put the tractor's whole load on the high side after the snap:
+# sim/pad_loads.py, model.tilt's path-following solver); this test now holds it to the deterministic outcome.
+SCENARIO_PARAMS = list(scenario_names())
 
 
 @pytest.mark.parametrize("name", SCENARIO_PARAMS)
@@ -187,18 +186,15 @@ def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, statio
     events = _events(db)
     guard_trips = [m for k, m in events if k == "trip"]
     if name == "lifts_below_max":
-        # Each group's body snaps over on its soft springs below the tilt angle: a guard stops the tilt (the
-        # high-side guard; the cargo-shift guard when the first frame of the snap lands off the share trend),
-        # the deck lowers, the samples up to the stop are the measurement and the verdict is FAIL.
-        assert guard_trips, "the guards let the deck tilt on"
-        # a wheel lift is seen (the snap of a group near lift is a lift, station.safety.shift_or_lift); which group
-        # goes first is the simulator's detail (today its tractor pads read the whole load on the high side after
-        # the snap, an uphill jump the monitor can only call a cargo shift)
-        assert any(m.startswith("high-side load") for m in guard_trips), guard_trips
-        assert all(m.startswith(("high-side load", "cargo shift")) for m in guard_trips), guard_trips
-        for gid, gname in ((2, "tractor_rear"), (3, "trailer")):
-            assert _max_up_angle_deg(db, gid) < QUICK_TILT_DEG - 0.2, gname  # stopped well short of the angle
-            assert groups[gname]["tilt_samples"] > 100, gname  # ... and its samples kept
+        # The trailer's body snaps over below the tilt angle: the high-side guard stops its tilt (a wheel lifting,
+        # station.safety.shift_or_lift), the deck lowers, the samples up to the stop are the measurement and the
+        # verdict is FAIL. The tractor's small snap is no lift: it tilts to the angle (see SCENARIO_PARAMS).
+        assert len(guard_trips) == 1 and guard_trips[0].startswith("high-side load"), guard_trips
+        assert "a wheel lifting" in guard_trips[0], guard_trips
+        assert _max_up_angle_deg(db, 3) < QUICK_TILT_DEG - 0.2  # the trailer stopped well short of the angle
+        assert groups["trailer"]["tilt_samples"] > 100  # ... and its samples kept
+        assert _max_up_angle_deg(db, 2) > QUICK_TILT_DEG - 0.05  # the tractor tilted to the angle
+        assert groups["tractor_rear"]["tilt_samples"] > 300
     else:
         assert guard_trips == [], guard_trips  # an ordinary vehicle tilts to the angle without a trip
         for gname in ("tractor_rear", "trailer"):
@@ -208,6 +204,9 @@ def test_full_auto_inspection_of_every_scenario(name: str, scenario_runs, statio
     if analysis["assessed"]:
         lo, hi = analysis["interval_g"]
         assert lo <= analysis["threshold_g"] <= hi
+        # the measured threshold within 3% of the scenario's truth (issue 10; docs/measurement.md, "Scenarios")
+        truth_g = float(first_lift_many([scenario.vehicle], conventions=analysis["conventions"]).ay_g[0])
+        assert analysis["threshold_g"] == pytest.approx(truth_g, rel=0.03), (analysis["threshold_g"], truth_g)
     else:  # the snap-through tilts: the deck's own measurement decides (test_threshold_is_a_physical_acceleration)
         assert name == "lifts_below_max", analysis["reason"]
     assert summary["verdict"].upper() == scenario.expected_verdict, (summary["verdict"], analysis["threshold_g"])

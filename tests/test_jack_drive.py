@@ -14,7 +14,7 @@ import can
 import canopen
 import pytest
 
-from drivers.errors import DeviceError, DeviceFault, HeartbeatLost
+from drivers.errors import DeviceError, DeviceFault, DeviceTimeout, HeartbeatLost
 from drivers.jack_drive import JackDrive
 from sim.deck import SimDeck, SimDeckConfig
 from sim.faults import Fault, FaultKind
@@ -199,6 +199,21 @@ def test_lowering_stops_at_the_home_switch(deck_drive: tuple[SimDeck, JackDrive]
     st = drive.status
     assert st is not None and st.lower_limit and st.internal_limit
     assert st.velocity_m_s == 0.0
+
+
+def test_wait_at_rest_returns_once_the_quick_stop_has_stopped_the_jack(deck_drive: tuple[SimDeck, JackDrive]) -> None:
+    """Before a quick stop (enabled and moving) it times out saying what it saw; after one, it returns once the
+    jack is at rest, not before."""
+    deck, drive = deck_drive
+    drive.enable()
+    drive.set_velocity(0.02)
+    deck.wait_data_time(1.5)
+    with pytest.raises(DeviceTimeout, match=r"not at rest 0\.1 s after the quick stop \(OPERATION ENABLED, \+20"):
+        drive.wait_at_rest(0.1)
+    drive.quick_stop()
+    drive.wait_at_rest(2.0)
+    assert abs(deck.truth().jack_velocity_m_s) < 1e-9
+    assert drive.state == "SWITCH ON DISABLED" and deck.drive is not None and deck.drive.transitions[-2:] == [11, 12]
 
 
 def test_drive_fault_with_emcy_is_reported_within_100_ms(deck_drive: tuple[SimDeck, JackDrive]) -> None:

@@ -11,7 +11,9 @@ import pytest
 
 from model.analysis import analyse
 from model.recording import loads_recording
+from model.rollover import first_lift_many
 from model.units import DEG
+from sim.scenarios import load_scenario
 from station.cli.inspect import SimSession, inspection_config_from
 from station.config import load_station_config
 from station.log.repository import LogRepository
@@ -61,3 +63,6 @@ def test_a_repeated_tilt_replays_to_the_sealed_numbers(tmp_path: Path) -> None:
     assert r["threshold_g"] == a["threshold_g"]
     assert r["interval_g"] == a["interval_g"]
     assert r["verdict"] == a["verdict"]
+    # and the repeated tilt measures the truth within 3% (issue 10)
+    truth_g = float(first_lift_many([load_scenario("test2").vehicle], conventions=a["conventions"]).ay_g[0])
+    assert a["threshold_g"] == pytest.approx(truth_g, rel=0.03), (a["threshold_g"], truth_g)

@@ -27,6 +27,7 @@ from typing import Any
 import pytest
 
 from model.units import DEG
+from model.verdict import Verdict
 from station.errors import SafetyTrip, SequenceError
 from station.sequencer import State
 from tests.test_faults_sim import TILT_DEG, Station, retry, wait
@@ -227,7 +228,7 @@ def test_a_locked_log_trips_then_recovers_without_a_restart(rig: Rig, monkeypatc
 
     insp.submit_entries(OperatorEntries())
     wait(lambda: insp.state is State.DONE, "the ticket")
-    assert insp.verdict == "not assessed"
+    assert insp.verdict is Verdict.NOT_ASSESSED
     assert insp.ticket_path is not None
     ticket = Path(insp.ticket_path).read_text()
     assert "NOT ASSESSED" in ticket and "log" in ticket and "lost samples" in ticket, ticket
@@ -275,6 +276,7 @@ def test_a_full_disk_keeps_the_trip_event_and_writes_it_once_there_is_room(rig: 
     insp.abort("the log failed during the tilt")
     wait(lambda: insp.state is State.ABORTED, "the abort")
     assert insp.verdict is None
+    assert insp.wait_record_closed(300.0)  # the record is closed off the acquisition thread
     st.ses.store.flush()  # the abort's events are in
     report = st.ses.repo.verify()
     assert report.ok, [p.what for p in report.problems]

@@ -16,6 +16,7 @@ import pytest
 
 from model.recording import AxleGeometry, OperatorEntries, Recording
 from model.units import DEG
+from model.verdict import Verdict
 from station.errors import InputError, SequenceError
 from station.inspection import Inspection, InspectionConfig
 from station.ports import (
@@ -114,15 +115,6 @@ class FakeDeck:
         if self.drive is DriveState.ENABLED:
             self.rate = -abs(rate_rad_s)
 
-    def read_angle_rad(self) -> float:
-        return self.angle
-
-    def read_loads(self) -> PadLoads:
-        return self.loads()
-
-    def read_strip(self) -> frozenset[int]:
-        return frozenset()
-
     def decoded_groups(self) -> tuple[tuple[str, tuple[AxleGeometry, ...]], ...]:
         return tuple(self.groups)
 
@@ -215,7 +207,7 @@ class AnalysisDouble:
 
     def __call__(self, rec: Recording) -> object:
         self.recordings.append(rec)
-        return {"verdict": "pass-double", "groups": len(rec.groups)}
+        return {"verdict": "PASS", "groups": len(rec.groups)}
 
 
 @pytest.fixture
@@ -330,7 +322,7 @@ def test_full_inspection_walks_the_report_procedure(deck: FakeDeck) -> None:
     i = names.index("rate")
     assert names[i - 1 : i + 5] == ["enable", "rate", "hold", "enable", "lower", "hold"]
     assert names[i + 5] == "disable"
-    assert insp.verdict == "pass-double"
+    assert insp.verdict is Verdict.PASS  # the analysis's verdict, as the one enum
 
 
 def test_tilt_refused_until_standstill_and_level(deck: FakeDeck, insp: Inspection) -> None:
@@ -378,7 +370,7 @@ def test_group_that_does_not_fit_the_scale_is_skipped_and_not_assessed(deck: Fak
     insp.next_group()
     insp.submit_entries(OperatorEntries())
     assert insp.state is State.DONE
-    assert insp.verdict == "not assessed"
+    assert insp.verdict is Verdict.NOT_ASSESSED
     assert any("does not fit" in r for r in insp.not_assessed)
     assert analysis.recordings == []  # not analysed, but measured
     rec = insp.recording()
@@ -399,7 +391,7 @@ def test_extra_axles_mean_an_unexpected_number_of_groups(deck: FakeDeck) -> None
     deck.groups.append(("second_trailer", TRAILER.axles))  # a second trailer crosses the strip
     insp.next_group()
     insp.submit_entries(OperatorEntries())
-    assert insp.verdict == "not assessed"
+    assert insp.verdict is Verdict.NOT_ASSESSED
     assert any("unexpected number of axle groups" in r for r in insp.not_assessed)
 
 

@@ -126,10 +126,10 @@ def _tilt_columns(rec: object) -> dict[str, list[tuple[float, ...]]]:
     return out
 
 
-# Not yet exact on a busy host: the deck's command thread releases the clock's hold when it takes a command, and
-# sends its frames (the drive's enable sequence waits for each statusword in host time) at whatever data time the
-# host lets it, so a tilt's start can move by one sample. Quiet runs and two runs side by side have matched.
-@pytest.mark.xfail(reason="the command thread's frames are host-timed (station/deck_port.py)", strict=False)
+# Not yet exact: in about every other run in this module the deck's tilt motion lands a few ms off (the same
+# data times, an angle two samples apart) or the tilt starts later. Host-timed work is left in the deck's command
+# thread (station/deck_port.py: the enable sequence, the wait for rest after a quick stop releases the hold).
+@pytest.mark.xfail(reason="the deck's command thread still has host-timed waits (station/deck_port.py)", strict=False)
 @pytest.mark.timeout(900)
 def test_the_same_scenario_gives_the_same_recording_bit_for_bit_on_a_busy_host(tmp_path: object) -> None:
     """Issue 12: given a scenario and its seed, a virtual-time run records the same samples, bit for bit, however
@@ -148,3 +148,73 @@ def test_the_same_scenario_gives_the_same_recording_bit_for_bit_on_a_busy_host(t
     for name in rec0:
         for c0, c1 in zip(rec0[name], rec1[name], strict=True):
             assert c0 == c1, f"{name}: the recordings differ"
+
+
+def test_a_thread_keeps_time_from_the_grid_so_periodic_threads_wake_at_the_same_steps() -> None:
+    deck = _virtual_deck()
+    seen: list[float] = []
+    try:
+        deck.wait_data_time(0.0137)  # off the grid
+        with timekeeping(deck.clock):
+            for _ in range(3):
+                seen.append(deck.clock.now_s())
+                deck.clock.sleep_s(0.01)
+    finally:
+        deck.stop()
+    for t in seen:
+        assert abs(t / simclock.ALIGN_S - round(t / simclock.ALIGN_S)) < 1e-6, seen
+
+
+def test_a_hold_that_is_never_released_lapses_and_is_logged(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    deck = _virtual_deck()
+    monkeypatch.setattr(deck.clock, "hold_lapse_wall_s", 0.2)
+    try:
+        deck.clock.hold()  # a command that waits for something only data time brings
+        deck.wait_data_time(0.1, timeout_wall_s=30.0)
+    finally:
+        deck.stop()
+    assert "a hold kept" in caplog.text
+
+
+def test_a_tilt_command_reaches_the_drive_at_the_data_time_it_was_given(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The deck's command thread holds the clock until its command has run (the enable sequence waits for three
+    statuswords in host time): the velocity reaches the simulated drive at the data time of the command, however
+    long the host takes (here 5 ms of host time before every frame the driver sends)."""
+    from station.deck_port import HardwareDeckPort
+
+    config = load_station_config()
+    deck = build_sim_deck(config, virtual_time=True)
+    hw = build_hardware(config, sim=True, sim_deck=deck)
+    port = HardwareDeckPort(hw, max_angle_rad=0.13, scale_length_m=4.0, clock=hw.clock.now_s)
+    send = hw.drive._send
+
+    def slow_send(controlword: int, target_raw: int | None = None) -> None:
+        time.sleep(0.005)
+        send(controlword, target_raw)
+
+    monkeypatch.setattr(hw.drive, "_send", slow_send)
+    assert deck.drive is not None and deck.network is not None
+    received: list[tuple[float, bytes]] = []
+    deck.network.subscribe(
+        0x200 + deck.drive.node_id, lambda _id, data, _ts: received.append((deck.world.t_s, bytes(data)))
+    )
+    try:
+        for _ in range(3):
+            with timekeeping(hw.clock):
+                t_cmd = hw.clock.now_s()
+                port.enable_drive()
+                port.command_tilt_rate(0.004)
+                hw.clock.sleep_s(0.05)
+            moving = [t for t, data in received if int.from_bytes(data[2:6], "little", signed=True) != 0]
+            assert moving and moving[0] == t_cmd, (t_cmd, moving[:3])
+            assert deck.jack.command_velocity_m_s > 0
+            with timekeeping(hw.clock):
+                port.hold()
+                hw.clock.sleep_s(0.05)
+            received.clear()
+        assert port.command_errors == []
+    finally:
+        port.close()
+        hw.close()

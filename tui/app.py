@@ -604,7 +604,3 @@ def make_app(
     except BaseException:
         session.close()
         raise
-
-
-def classes_text(classes: Mapping[str, tuple[float, str]]) -> str:
-    return ", ".join(f"{k} {v[0]:.2f} g" for k, v in classes.items())

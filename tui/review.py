@@ -23,10 +23,10 @@ from textual.screen import Screen
 from textual.widgets import DataTable, Input, Static
 from textual_plotext import PlotextPlot
 
+from model.verdict import Verdict
+
 from .result import plot_fits
 from .widgets import post_call
-
-VERDICTS = ("PASS", "FAIL", "REFER", "NOT_ASSESSED", "ABORTED")
 
 
 class FilterError(ValueError):
@@ -49,12 +49,12 @@ def parse_since(text: str, now: datetime | None = None) -> datetime | None:
 
 
 def parse_verdict(text: str) -> str | None:
-    t = text.strip().upper().replace(" ", "_")
-    if not t:
+    if not text.strip():
         return None
-    if t not in VERDICTS:
-        raise FilterError(f"verdict {text!r}: use one of {', '.join(VERDICTS)}")
-    return t
+    try:
+        return Verdict.parse(text).value
+    except ValueError as exc:
+        raise FilterError(str(exc)) from None
 
 
 def row_of(s: Any) -> tuple[str, ...]:

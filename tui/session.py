@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from model.recording import OperatorEntries
+from model.verdict import Verdict
 
 if TYPE_CHECKING:
     from station.session import TrainingControls
@@ -48,13 +49,8 @@ def _analyse_in_worker(recording: Any, options: Any) -> tuple[str, Any, Any]:
     """In the analysis process: ``("ok", result, None)`` or ``("error", message, (user_message, traceback))``.
 
     Errors travel as text: an exception class with its own ``__init__`` need not survive pickling."""
-    try:
-        from model.analysis import analyse
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.startswith("model.analysis"):
-            msg = "the analysis (model.analysis) is not installed in this build: the measurements are kept"
-            return "error", msg, (msg, "")
-        raise
+    from model.analysis import analyse
+
     try:
         return "ok", analyse(recording, options=options), None
     except Exception as exc:  # noqa: BLE001 - sent back to the station, which ends "not assessed"
@@ -233,9 +229,13 @@ class ConsoleSession:
             r = getattr(self.inspection, "result", None)
         if r is None:
             verdict = getattr(view, "verdict", None)
-            if verdict and verdict.lower() == "not assessed":
+            if verdict == Verdict.NOT_ASSESSED:
                 reasons = getattr(self.inspection, "not_assessed", None) or []
-                return {"assessed": False, "verdict": "NOT_ASSESSED", "reason": "; ".join(reasons) or "no verdict"}
+                return {
+                    "assessed": False,
+                    "verdict": Verdict.NOT_ASSESSED.value,
+                    "reason": "; ".join(reasons) or "no verdict",
+                }
             return None
         if isinstance(r, Mapping):
             return dict(r)

@@ -7,7 +7,6 @@ field id -> message.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +18,16 @@ from textual.screen import Screen
 from textual.suggester import SuggestFromList
 from textual.widgets import Input, Label, Select, Static
 
+from model.entry_ranges import (
+    AXLE_RATING_KG,
+    FRONT_AXLE_CAPACITY_KG,
+    LEAF_COUNT,
+    LEAF_LENGTH_M,
+    LEAF_THICKNESS_M,
+    LEAF_WIDTH_M,
+    SPRING_SPACING_M,
+    EntryRange,
+)
 from model.recording import OperatorEntries
 
 TYRE_GROUPS = ("front", "tractor_rear", "trailer")
@@ -107,13 +116,14 @@ def check_identity(values: Mapping[str, str], classes: Sequence[str]) -> tuple[t
     return (vid, vclass, op), errors
 
 
-def _number(text: str, lo: float, hi: float, unit: str) -> float:
+def _number(text: str, rng: EntryRange) -> float:
+    """The number typed in a field (a decimal comma is taken), inside the entry's range (model.entry_ranges)."""
     try:
         x = float(text.replace(",", "."))
     except ValueError:
-        raise ValueError(f"not a number: enter {unit}") from None
-    if not (math.isfinite(x) and lo <= x <= hi):
-        raise ValueError(f"must be {lo:g}..{hi:g} {unit}")
+        raise ValueError(f"not a number: enter {rng.unit}") from None
+    if x not in rng:
+        raise ValueError(f"must be {rng.text}")
     return x
 
 
@@ -158,10 +168,10 @@ def check_entries(
                     if len(parts) != 4:
                         raise ValueError("give 4 values: span m, width m, thickness m, leaves")
                     leaves[g] = {
-                        "length_m": _number(parts[0], 0.3, 2.5, "m"),
-                        "width_m": _number(parts[1], 0.03, 0.15, "m"),
-                        "thickness_m": _number(parts[2], 0.004, 0.05, "m"),
-                        "leaves": float(int(_number(parts[3], 1, 30, "leaves"))),
+                        "length_m": _number(parts[0], LEAF_LENGTH_M),
+                        "width_m": _number(parts[1], LEAF_WIDTH_M),
+                        "thickness_m": _number(parts[2], LEAF_THICKNESS_M),
+                        "leaves": float(int(_number(parts[3], LEAF_COUNT))),
                     }
                 except ValueError as exc:
                     errors[f"leaf_{g}"] = str(exc)
@@ -172,14 +182,14 @@ def check_entries(
             if not values.get(f"rating_{g}", "").strip():
                 # the catalogue curve is scaled to the axle's rating (model.estimate): no rating, no spring
                 errors[f"rating_{g}"] = "required for a listed suspension: kg per axle from the axle plate"
-        for fid, lo, hi, unit, into in (
-            (f"spacing_{g}", 0.3, 2.0, "m", spacing),
-            (f"rating_{g}", 1000.0, 20000.0, "kg", rating),
+        for fid, rng, into in (
+            (f"spacing_{g}", SPRING_SPACING_M, spacing),
+            (f"rating_{g}", AXLE_RATING_KG, rating),
         ):
             text = values.get(fid, "").strip()
             if text:
                 try:
-                    into[g] = _number(text, lo, hi, unit)
+                    into[g] = _number(text, rng)
                 except ValueError as exc:
                     errors[fid] = str(exc)
     cap_text = values.get("front_capacity", "").strip()
@@ -188,7 +198,7 @@ def check_entries(
         errors["front_capacity"] = "required: the front suspension rating, kg"
     else:
         try:
-            capacity = _number(cap_text, 1000.0, 15000.0, "kg")
+            capacity = _number(cap_text, FRONT_AXLE_CAPACITY_KG)
         except ValueError as exc:
             errors["front_capacity"] = str(exc)
     if errors:

@@ -44,14 +44,6 @@ def kg(load_n: float | None, width: int = 6) -> str:
     return f"{k if k != 0 else 0:,}".rjust(width)  # no "-0" for noise around zero
 
 
-def kn(load_n: float | None) -> str:
-    """A load in N as kN text (5 characters), '-' when unknown."""
-    if load_n is None or not math.isfinite(load_n):
-        return "    -"
-    k = round(load_n / 1000.0, 1)
-    return f"{k if k != 0 else 0.0:5.1f}"  # no "-0.0" for noise around zero
-
-
 def gauge(value: float, full: float, width: int) -> str:
     """An ASCII bar '[####....]' of ``width`` characters for value/full (clamped to 0..1)."""
     inner = max(1, width - 2)

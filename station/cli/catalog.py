@@ -7,6 +7,7 @@ import csv
 import re
 from pathlib import Path
 
+from model.entry_ranges import AXLE_RATING_KG
 from model.inputs import UserInputError, number, plain_text, read_text
 from model.suspensions import (
     KINDS,
@@ -23,7 +24,6 @@ from model.units import G0, IN_TO_M, LBF_TO_N
 HELP = "suspension and tyre catalogues: list, import-spring"
 
 
-AXLE_RATING_RANGE_KG = (500.0, 20_000.0)
 AUX_ROLL_MAX_NM_PER_RAD = 1.0e8
 
 
@@ -107,8 +107,7 @@ def run(args: argparse.Namespace) -> int:
     bad = [p for p in positions if p not in POSITIONS]
     if bad or not positions:
         raise CatalogInputError(f"--positions: {','.join(bad) or 'empty'} not among {', '.join(POSITIONS)}")
-    number(args.rating_kg, "--rating-kg (axle rating)", CatalogInputError, lo=AXLE_RATING_RANGE_KG[0],
-           hi=AXLE_RATING_RANGE_KG[1], unit="kg")  # fmt: skip
+    AXLE_RATING_KG.check(args.rating_kg, "--rating-kg (axle rating)", CatalogInputError)
     number(args.aux_roll_stiffness, "--aux-roll-stiffness", CatalogInputError, lo=0.0, hi=AUX_ROLL_MAX_NM_PER_RAD,
            unit="N.m/rad")  # fmt: skip
     plain_text(args.name, "--name", CatalogInputError, max_len=120)

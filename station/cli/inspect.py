@@ -14,6 +14,7 @@ import sys
 from contextlib import ExitStack
 from typing import Any
 
+from model.verdict import Verdict
 from station.errors import InputError, StationError
 from station.session import inspection_config_from as inspection_config_from  # the tests' quicker tilts start here
 from station.session import open_station
@@ -104,12 +105,13 @@ def run(args: argparse.Namespace) -> int:
 
 def exit_status(verdict: Any) -> int:
     """EXIT_VERDICT for PASS/FAIL/REFER, EXIT_NOT_ASSESSED for not assessed, EXIT_ABORTED otherwise."""
-    v = str(verdict or "").upper().replace(" ", "_")
-    if v in ("PASS", "FAIL", "REFER"):
+    try:
+        v = Verdict.parse(verdict)
+    except ValueError:  # no verdict: the run ended before one
+        return EXIT_ABORTED
+    if v.decided:
         return EXIT_VERDICT
-    if v == "NOT_ASSESSED":
-        return EXIT_NOT_ASSESSED
-    return EXIT_ABORTED
+    return EXIT_NOT_ASSESSED if v is Verdict.NOT_ASSESSED else EXIT_ABORTED
 
 
 class SimSession:

@@ -45,8 +45,6 @@ def _key(args: argparse.Namespace) -> int:
         raise InputError(f"folder {path.parent} does not exist", "give the station log's path with --db PATH")
     existed = (path.parent / signing.KEY_FILE).exists()
     signer = signing.load_or_create(path.parent)
-    if signer is None:
-        raise InputError("the cryptography package is not installed: seals cannot be signed", "install it")
     pub = path.parent / signing.PUBLIC_FILE
     print(f"station seal key {'kept' if existed else 'made'}: {path.parent / signing.KEY_FILE} (owner only)")
     print(f"public key {signer.public_hex} (key id {signing.key_id(signer.public_hex)}), in {pub}")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Any
 
 from .sync import DEFAULT_INTERVAL_S, Syncer, SyncStatus
 
@@ -42,10 +41,6 @@ class BackgroundSync:
 
     def status(self) -> SyncStatus:
         return self.syncer.status()
-
-    def sync_now(self) -> Any:
-        """One round on the caller's thread (the Syncer serialises it with the loop's)."""
-        return self.syncer.sync_once()
 
     @property
     def running(self) -> bool:

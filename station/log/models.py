@@ -28,15 +28,9 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from model.verdict import Verdict
 
-class Outcome(enum.StrEnum):
-    """How an inspection ended."""
-
-    PASS = "PASS"
-    FAIL = "FAIL"
-    REFER = "REFER"
-    NOT_ASSESSED = "NOT_ASSESSED"
-    ABORTED = "ABORTED"
+Outcome = Verdict  # how an inspection ended: the one verdict enum (model.verdict), by the log's name
 
 
 class CalibrationKind(enum.StrEnum):

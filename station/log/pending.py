@@ -5,6 +5,10 @@ An event that cannot be inserted is kept in memory and appended to a fallback fi
 the fallback file too: the event is then held in memory only, and lost if the station stops before the log is
 writable again. The kept events are written, in order and with their original time, as soon as the log takes
 writes again (the next event, the station reopening the log, the next start); the file is removed once all are in.
+The replay is idempotent: a kept event is identified by its kind, wall time and text, and the log refuses one it
+holds already (``LogRepository.has_event``), so a crash in the middle of the replay writes none twice at the next
+start. Only an SQLite log file has a fallback file; the events kept for another database (PostgreSQL) are held
+in memory only, and lost if the station stops before that database takes writes again.
 docs/log.md: "Events the log could not take".
 """
 
@@ -87,15 +91,16 @@ class PendingEvents:
             self._events.append(ev)
             on_file = self._append(ev)
         if first:
-            log.error(
-                "event not logged (%s): kept %s until the log takes writes again",
-                why,
-                f"in memory and in {self.path}" if on_file else "in memory only",
+            no_file = "" if self.path else ": no fallback file for this database"
+            where = (
+                f"in memory and in {self.path}" if on_file else f"in memory only (lost if the station stops{no_file})"
             )
+            log.error("event not logged (%s): kept %s until the log takes writes again", why, where)
 
     def write(self, insert: Callable[[PendingEvent], Any], is_retryable: Callable[[BaseException], bool]) -> str | None:
         """Insert the kept events in order with ``insert``; stop at the first that fails with an error
-        ``is_retryable`` (the log still fails): its reason, or None once all are in (the fallback file removed)."""
+        ``is_retryable`` (the log still fails): its reason, or None once all are in (the fallback file removed).
+        ``insert`` must skip an event the log holds already: the file keeps them all until the end."""
         with self._lock:
             while self._events:
                 try:
@@ -133,7 +138,7 @@ class PendingEvents:
             return
         try:
             self.path.unlink(missing_ok=True)
-        except OSError as exc:  # written twice at the next start: better than lost
+        except OSError as exc:  # replayed at the next start: the log refuses the events it holds already
             log.error("the fallback event file %s could not be removed: %s", self.path, exc)
 
     @staticmethod

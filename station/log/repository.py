@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
-from sqlalchemy import Engine, create_engine, event, func, insert, or_, select
+from sqlalchemy import ColumnElement, Engine, create_engine, event, func, insert, or_, select
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -224,7 +224,7 @@ class InspectionDetail:
 
 def _outcome(value: Outcome | str) -> Outcome:
     try:
-        return Outcome(str(value).upper())
+        return Outcome.parse(value)
     except ValueError:
         raise LogError(f"unknown outcome {value!r}", f"use one of {', '.join(o.value for o in Outcome)}") from None
 
@@ -625,39 +625,10 @@ class LogRepository:
         with self.sessions() as s:
             return s.get(Station, station_id) is not None
 
-    def update_vehicle(
-        self,
-        inspection_id: int,
-        *,
-        vehicle_id: str | None = None,
-        plate: str | None = None,
-        permit: str | None = None,
-        vehicle_class: str | None = None,
-    ) -> None:
-        with self.sessions.begin() as s:
-            insp = self._writable(s, inspection_id)
-            if vehicle_id is not None:
-                insp.vehicle_id = vehicle_id
-            if plate is not None:
-                insp.plate = plate
-            if permit is not None:
-                insp.permit = permit
-            if vehicle_class is not None:
-                insp.vehicle_class = vehicle_class
-
-    def set_state(self, inspection_id: int, state: str) -> None:
-        with self.sessions.begin() as s:
-            self._writable(s, inspection_id).state = state
-
     def set_strip_events(self, inspection_id: int, events: Sequence[Mapping[str, Any]]) -> None:
         """Keep the raw switch-strip events (t_s, closed) of the inspection."""
         with self.sessions.begin() as s:
             self._writable(s, inspection_id).strip_events = [dict(e) for e in events]
-
-    def set_truth(self, inspection_id: int, truth: Mapping[str, Any] | None) -> None:
-        """Simulated inspections only: the scenario's true values."""
-        with self.sessions.begin() as s:
-            self._writable(s, inspection_id).truth = None if truth is None else dict(truth)
 
     def set_entries(
         self, inspection_id: int, entries: OperatorEntries, vehicle: Mapping[str, Any] | None = None
@@ -872,50 +843,21 @@ class LogRepository:
 
         return self._append(work)
 
+    def has_event(self, inspection_id: int | None, kind: str, at: datetime, messages: Sequence[str]) -> bool:
+        """Whether the log holds an event of ``kind`` at ``at`` (wall time, as stored) with one of ``messages``,
+        of ``inspection_id`` or at station level: an event kept while the log failed is written late once,
+        however often its replay is cut short (station.log.pending)."""
+        where: ColumnElement[bool] = Event.inspection_id.is_(None)
+        if inspection_id is not None:
+            where = or_(Event.inspection_id == inspection_id, where)
+        with self.sessions() as s:
+            q = select(Event.id).where(where, Event.kind == kind, Event.at == at, Event.message.in_(list(messages)))
+            return s.execute(q.limit(1)).first() is not None
+
     def open_inspections(self) -> list[int]:
         """Inspections never closed (e.g. after a crash), oldest first."""
         with self.sessions() as s:
             return list(s.scalars(select(Inspection.id).where(Inspection.closed_at.is_(None)).order_by(Inspection.id)))
-
-    def add_ticket(
-        self,
-        inspection_id: int,
-        text: str,
-        *,
-        pdf: bytes | None = None,
-        pdf_path: str | None = None,
-        backend: str | None = None,
-    ) -> int:
-        with self.sessions.begin() as s:
-            self._writable(s, inspection_id)
-            t = Ticket(inspection_id=inspection_id, created_at=utcnow(), text=text, pdf=pdf)
-            s.add(t)
-            s.flush()
-            return t.id
-
-    def fill_ticket_seal(self, ticket_id: int, text: str, pdf: bytes | None = None) -> None:
-        """After sealing: store the ticket's text with its seal printed (only the placeholders may change) and its
-        PDF, and seal them (a ticket link). ``close_and_seal(..., finish=...)`` does this in one transaction."""
-
-        def work(s: Session) -> None:
-            t = s.get(Ticket, ticket_id)
-            if t is None:
-                raise LogError(f"no ticket {ticket_id} in the log")
-            seal = s.scalars(select(Seal).where(Seal.inspection_id == t.inspection_id)).first()
-            if seal is None:
-                raise LogError(f"inspection {t.inspection_id} is not sealed yet; seal it before printing its seal")
-            if s.scalar(select(Seal.id).where(Seal.subject == sealing.subject_of("ticket", ticket_id))) is not None:
-                raise LogError(f"ticket {ticket_id} is sealed with its seal already")
-            seq = seal.id if seal.format >= 2 else None
-            if sealing.ticket_text_for_seal(text, seal.hash, seq) != t.text:
-                raise LogError(f"ticket {ticket_id}: only the seal placeholders may change after sealing")
-            t.text = text
-            if pdf is not None:
-                t.pdf = pdf
-            s.flush()
-            self._link(s, "ticket", ticket_id)
-
-        self._append(work)
 
     def record_print(
         self,
@@ -1061,7 +1003,7 @@ class LogRepository:
         """The station's public key (hex): the signer's, else station-seal.pub / the key in the data directory."""
         if self.signer is not None:
             return self.signer.public_hex
-        if self.data_dir is None or not signing.available():
+        if self.data_dir is None:
             return None
         for name in (signing.PUBLIC_FILE, signing.KEY_FILE):
             p = self.data_dir / name

@@ -10,9 +10,12 @@ its place. A fleet (the office) plugs in by holding the public keys, or by repla
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import logging
 import os
+import secrets
+import threading
 from pathlib import Path
 from typing import Protocol
 
@@ -22,6 +25,8 @@ log = logging.getLogger(__name__)
 
 KEY_FILE = "station-seal.key"
 PUBLIC_FILE = "station-seal.pub"
+# link(2) refused by a file system that has no hard links (vfat: EPERM; others: ENOTSUP, ENOSYS, EMLINK)
+NO_HARD_LINKS = frozenset({errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.ENOSYS, errno.EMLINK})
 
 
 class SealSigner(Protocol):
@@ -37,14 +42,6 @@ def seal_message(seq: int, seal_hash: str) -> bytes:
 def key_id(public_hex: str) -> str:
     """A short name of a public key: the first 16 hex digits of its SHA-256."""
     return hashlib.sha256(bytes.fromhex(public_hex)).hexdigest()[:16]
-
-
-def available() -> bool:
-    try:
-        import cryptography.hazmat.primitives.asymmetric.ed25519  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 class Ed25519Signer:
@@ -63,31 +60,68 @@ class Ed25519Signer:
         return self._key.sign(message)
 
 
-def _write_private(path: Path, data: bytes, mode: int) -> bool:
-    """Write ``path`` whole or not at all (a temporary file linked into place); False if it already exists (a
-    second station process made the key at the same moment: the caller loads that one)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+def _tmp_beside(path: Path, data: bytes, mode: int) -> Path:
+    """A new temporary file beside ``path`` holding ``data`` (its name is this process's and thread's own, made
+    with O_EXCL: two threads or processes writing the same file never share one)."""
+    while True:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.{secrets.token_hex(4)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+        except FileExistsError:
+            continue
+        break
     try:
         os.write(fd, data)
         os.fsync(fd)
-    finally:
+        os.fchmod(fd, mode)
+    except BaseException:
         os.close(fd)
+        tmp.unlink(missing_ok=True)
+        raise
+    os.close(fd)
+    return tmp
+
+
+def _write_private(path: Path, data: bytes, mode: int) -> bool:
+    """Write ``path`` whole or not at all (a temporary file linked into place); False if it already exists (a
+    second station process or thread made the key at the same moment: the caller loads that one). On a file
+    system without hard links (FAT, some network shares) the file is created in place with O_EXCL instead."""
+    tmp = _tmp_beside(path, data, mode)
     try:
-        os.chmod(tmp, mode)
         os.link(tmp, path)
     except FileExistsError:
         return False
+    except OSError as exc:
+        if exc.errno not in NO_HARD_LINKS:
+            raise
+        log.warning("%s: the file system has no hard links (%s): the key is written in place", path.parent, exc)
+        return _create_in_place(path, data, mode)
     finally:
         tmp.unlink(missing_ok=True)
     return True
 
 
-def load_or_create(data_dir: str | os.PathLike[str]) -> Ed25519Signer | None:
-    """The station key in ``data_dir`` (made on first use); None when cryptography is not installed."""
-    if not available():
-        log.warning("the cryptography package is not installed: seals are not signed")
-        return None
+def _create_in_place(path: Path, data: bytes, mode: int) -> bool:
+    """``path`` created with O_EXCL and written in one call (False: it exists). A crash while writing can leave
+    it short: loading it then says so (``load_or_create``)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    except FileExistsError:
+        return False
+    try:
+        if os.write(fd, data) != len(data):
+            raise OSError(errno.ENOSPC, "the key file was written short")
+        os.fsync(fd)
+    except OSError:
+        os.close(fd)
+        path.unlink(missing_ok=True)
+        raise
+    os.close(fd)
+    return True
+
+
+def load_or_create(data_dir: str | os.PathLike[str]) -> Ed25519Signer:
+    """The station key in ``data_dir`` (made on first use)."""
     from cryptography.hazmat.primitives import serialization
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
@@ -110,16 +144,23 @@ def load_or_create(data_dir: str | os.PathLike[str]) -> Ed25519Signer | None:
             if mode & 0o077:
                 os.chmod(path, 0o600)
                 log.warning("station seal key %s was readable by others (%o): now 0600", path, mode)
-            loaded = serialization.load_pem_private_key(path.read_bytes(), password=None)
+            try:
+                loaded = serialization.load_pem_private_key(path.read_bytes(), password=None)
+            except ValueError as exc:  # cut short (a crash while it was written in place), or not a key at all
+                raise LogError(
+                    f"the station seal key {path} cannot be read as a key ({exc})",
+                    "move it away (the station makes a new key; keep the old station-seal.pub to verify old seals)",
+                ) from None
             if not isinstance(loaded, Ed25519PrivateKey):
                 raise LogError(f"{path} is not an Ed25519 key", "move it away; the station makes a new one")
             signer = Ed25519Signer(loaded)
         pub = d / PUBLIC_FILE
         if not pub.exists() or pub.read_text(encoding="ascii").strip() != signer.public_hex:
-            tmp = pub.with_name(f".{pub.name}.{os.getpid()}.tmp")
-            tmp.write_text(signer.public_hex + "\n", encoding="ascii")
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, pub)  # whole or not at all: another process may be reading it
+            tmp = _tmp_beside(pub, (signer.public_hex + "\n").encode("ascii"), 0o644)
+            try:
+                os.replace(tmp, pub)  # whole or not at all: another process may be reading it
+            finally:
+                tmp.unlink(missing_ok=True)
         return signer
     except (OSError, ValueError) as exc:
         raise LogError(
@@ -137,7 +178,7 @@ def read_public(path: str | os.PathLike[str]) -> str:
     text = data.decode("ascii", "replace").strip()
     if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):
         return text.lower()
-    if available() and text.startswith("-----BEGIN"):
+    if text.startswith("-----BEGIN"):
         from cryptography.hazmat.primitives import serialization
         from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 

@@ -14,7 +14,6 @@ stations do not wait for each other.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -297,21 +296,3 @@ def _kid(key: str) -> str:
     from station.log.signing import key_id
 
     return key_id(key)
-
-
-def held_summary(engine: Engine, station_id: str) -> dict[str, Any]:
-    """What the office holds of one station: count, highest seq, and the seqs missing below it."""
-    try:
-        with Session(engine) as s:
-            seqs = list(s.scalars(select(OfficeRecord.seq).where(OfficeRecord.station_id == station_id)))
-    except DBAPIError as exc:
-        raise unreachable(engine, exc) from None
-    top = max(seqs, default=0)
-    missing = sorted(set(range(1, top + 1)) - set(seqs))
-    return {"count": len(seqs), "max_seq": top, "missing": missing}
-
-
-def payload_json(payload: bytes) -> dict[str, Any]:
-    """A held payload as JSON (it was verified canonical at ingest)."""
-    out: dict[str, Any] = json.loads(payload.decode("utf-8"))
-    return out
