@@ -236,9 +236,10 @@ class HardwareDeckPort:
                 self._execute(name, value)
             except Exception as exc:  # noqa: BLE001 - report and go on; the monitor sees the drive state
                 msg = getattr(exc, "user_message", None) or str(exc)
-                self.command_errors.append(f"{name}: {msg}")
+                self.command_errors.append(f"{name}: {msg}")  # the inspection's tick logs it as a fault event
                 log.error("deck command %s failed: %s", name, msg)
             finally:
+                self._quick_stop_again_if_overtaken(gen, name)
                 # a virtual clock is held until the command is done: its frames go out, and the drive answers,
                 # at the data time the command was given (the simulated drive answers at once)
                 self._release()
@@ -275,6 +276,11 @@ class HardwareDeckPort:
                 if name != "lower":
                     break
                 self._await_rest(drive)  # reverse only once the quick stop has stopped the jacks
+                with self._lock:
+                    newer_trip = self._stopping  # a quick stop came during the wait: its reaction decides
+                if newer_trip:
+                    log.info("lowering left to the reaction of the quick stop that came while the jacks stopped")
+                    return
                 if drive.state is Cia402State.OPERATION_ENABLED:
                     break
                 if drive.state is Cia402State.QUICK_STOP_ACTIVE:
@@ -296,6 +302,18 @@ class HardwareDeckPort:
             self._direction = 1 if rate > 0 else -1 if rate < 0 else 0
             drive.set_velocity(v)
 
+    def _quick_stop_again_if_overtaken(self, gen: int, name: str) -> None:
+        """A quick stop sent (by another thread) while this command ran may be followed by this command's own
+        frames (an ENABLE OPERATION leaves QUICK STOP ACTIVE: CiA 402 transition 16): send it again after them."""
+        with self._lock:
+            overtaken = gen != self._gen and name != "disable"
+        if overtaken:
+            log.warning("a quick stop came while the %s command ran: sent again after it", name)
+            try:
+                self.hw.drive.quick_stop()
+            except Exception as exc:  # noqa: BLE001 - the reaction queued behind this command still runs
+                self.command_errors.append(f"quick stop after {name}: {exc}")
+
     def _await_rest(self, drive: Any) -> None:
         """After a quick stop: wait until the drive has taken it and the jacks are at rest (its ramp run to the
         end), QUICK_STOP_REST_S of the drive's clock at most. Still moving then: disable the drive (the brake
@@ -309,9 +327,10 @@ class HardwareDeckPort:
             drive.wait_at_rest(QUICK_STOP_REST_S)
         except DeviceTimeout as exc:
             drive.disable()
+            done = self.safe_stop(f"the jacks did not come to rest after a quick stop: {exc.user_message}")
             raise DeviceFault(
                 "drive",
-                f"{exc.user_message}: drive disabled, its brake holds the deck",
+                f"{exc.user_message}: drive disabled, its brake holds the deck ({'; '.join(done)})",
                 "check the drive's quick stop (0x6085, 0x605A) and brake, then acknowledge and lower the deck",
             ) from exc
         finally:

@@ -412,6 +412,11 @@ class Inspection:
         a device's health is logged: every device fault leaves an event, whether it trips or not)."""
         health = self.port.health()
         self.monitor.check_watchdogs(self.daq.latest(), health)
+        failed = getattr(self.port, "command_errors", ())  # the deck's command thread: a command that failed
+        logged = self.__dict__.setdefault("_command_errors_logged", [0])
+        for text in list(failed[logged[0] :]):
+            self._event("fault", f"deck command failed: {text}")
+            logged[0] += 1
         seen = self.__dict__.setdefault("_health_seen", {})
         counted = self.__dict__.setdefault("_errors_seen", {})  # name -> (errors logged, data time logged)
         now = self.clock()
@@ -629,7 +634,8 @@ class Inspection:
             self.summary["ticket_path"] = self.ticket_path
         with self._lock:
             self.seq.fire(Event.TICKET_DONE, f"ticket: {self.ticket_path or 'none'}")
-        self.wait_record_closed()  # the console's thread: the record is closed when the verdict is given
+        if not self.wait_record_closed():  # the console's thread: the record is closed when the verdict is given
+            self._event("log", "the record is still being closed in the log (the database is slow or locked)")
 
     def _operator(self, event: Event, cause: str) -> None:
         with self._lock:
@@ -1235,7 +1241,7 @@ class Inspection:
             },
             groups=groups,
             entries=self.entries or OperatorEntries(),
-            strip_events=tuple({"t_s": t, "closed": sorted(c)} for t, c in self.daq.strip_events),
+            strip_events=tuple({"t_s": t, "closed": sorted(c)} for t, c in tuple(self.daq.strip_events)),
         )
 
     def result_summary(self) -> dict[str, Any]:
@@ -1416,8 +1422,9 @@ class Inspection:
     def _event(self, kind: str, text: str, inspection_id: int | None = None) -> None:
         """Show and log an event, of ``inspection_id`` (default: the inspection under way)."""
         t = self.daq.latest().t_s
-        self._events.append(EventView(t, kind, text))
         iid = self.inspection_id if inspection_id is None else inspection_id
+        if inspection_id is None or inspection_id == self.inspection_id:  # not a closed record's, into the next one's
+            self._events.append(EventView(t, kind, text))
         if self.log_store is not None and iid is not None:
             try:
                 self.log_store.event(iid, t, kind, text)
@@ -2003,8 +2010,8 @@ def run_auto(
                 timebase.sleep_s(AUTO_START_S - timebase.now_s())
             sleep = timebase.sleep_s
             _run_auto(insp, mover, entries, vehicle_id, vehicle_class, operator, step_timeout_s, repeat_tilts, sleep)
-            # still on the clock, not sleeping: data time stands still while the analysis takes host seconds, so
-            # the deck does not run on beside it for nothing (nothing is measured now; no watchdog can starve)
+            # still on the clock, not sleeping: data time stands still while the analysis takes host seconds (up
+            # to the clock's absence limit, 5 s of host time), so the deck does not run on beside it for nothing
             insp.submit_entries(entries)
     return insp.result_summary()
 
