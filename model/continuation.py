@@ -108,8 +108,9 @@ def newton_augmented_j(
         isinstance(extra, LinearRow) or (isinstance(extra, MarginRow) and extra.system is system)
     ):
         res = fast(x, extra.c, extra.target, extra.axle, max_iter)
-        if res is not None:
+        if res is not None and res[1]:
             return res  # type: ignore[no-any-return]
+        # not converged by the kernel (its block elimination rounds otherwise than LAPACK): the reference decides
     x = x.copy()
 
     sc = system.scale

@@ -884,7 +884,9 @@ class ScalarSystem:
             u = np.asarray(unknowns)
             u = np.flatnonzero(u) if u.dtype == bool else u.astype(np.int64, copy=False)
             zk, ok, _ = self._k.newton(*self._kp, _f64(z), u, tol, max_iter)
-            return zk, bool(ok)
+            if ok:
+                return zk, True
+            # not converged by the kernel's structured solve: the reference iteration (LAPACK) decides
         z = z.copy()
         G, J = self.residual_jacobian(z)
         err = float(np.max(np.abs(G))) / self.scale

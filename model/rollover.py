@@ -149,29 +149,21 @@ def _point(sysm: rm.ScalarSystem, z: np.ndarray, event: str | None = None, resid
     vals = sysm.point_values(z)
     if vals is not None:  # the same quantities by the kernel
         f = vals[:12]
-        return PathPoint(
-            trailer_roll_rad=float(z[rm.IDX_P3]),
-            ay_g=float(z[rm.IDX_A]),
-            sprung_roll_rad=(float(z[rm.zi(0, 4)]), float(z[rm.zi(1, 4)]), float(z[rm.zi(2, 4)])),
-            unsprung_roll_rad=(float(z[rm.zi(0, 2)]), float(z[rm.zi(1, 2)]), float(z[rm.zi(2, 2)])),
-            lateral_deflection_m=(float(z[rm.zi(0, 0)]), float(z[rm.zi(1, 0)]), float(z[rm.zi(2, 0)])),
-            inside_load_n=(f[0] + f[1], f[4] + f[5], f[8] + f[9]),
-            outside_load_n=(f[2] + f[3], f[6] + f[7], f[10] + f[11]),
-            net_roll_moment_nm=(vals[12], vals[13], vals[14]),
-            fifth_wheel_moment_nm=vals[15],
-            frame_moment_nm=vals[16],
-            residual=vals[17] if residual is None else residual,
-            event=event,
-        )
-    F = sysm.tyre_forces(z)
-    m5, mfr = sysm.joint_moments(z)
-    C = sysm.C
+        F = [f[0:4], f[4:8], f[8:12]]
+        net = (vals[12], vals[13], vals[14])
+        m5, mfr, res = vals[15], vals[16], vals[17]
+    else:
+        F = sysm.tyre_forces(z)
+        m5, mfr = sysm.joint_moments(z)
+        C = sysm.C
 
-    def nrm(i: int) -> float:
-        y, u = float(z[rm.zi(i, 0)]), float(z[rm.zi(i, 2)])
-        lever = [C.tyre_p[i][j] - (y if rm.OUTSIDE[j] else 0.0) for j in range(4)]
-        return sum(F[i][j] * lever[j] for j in range(4)) * math.cos(u)
+        def nrm(i: int) -> float:
+            y, u = float(z[rm.zi(i, 0)]), float(z[rm.zi(i, 2)])
+            lever = [C.tyre_p[i][j] - (y if rm.OUTSIDE[j] else 0.0) for j in range(4)]
+            return sum(F[i][j] * lever[j] for j in range(4)) * math.cos(u)
 
+        net = (nrm(0), nrm(1), nrm(2))
+        res = sysm.relative_residual(z) if residual is None else residual
     return PathPoint(
         trailer_roll_rad=float(z[rm.IDX_P3]),
         ay_g=float(z[rm.IDX_A]),
@@ -180,10 +172,10 @@ def _point(sysm: rm.ScalarSystem, z: np.ndarray, event: str | None = None, resid
         lateral_deflection_m=(float(z[rm.zi(0, 0)]), float(z[rm.zi(1, 0)]), float(z[rm.zi(2, 0)])),
         inside_load_n=(F[0][0] + F[0][1], F[1][0] + F[1][1], F[2][0] + F[2][1]),
         outside_load_n=(F[0][2] + F[0][3], F[1][2] + F[1][3], F[2][2] + F[2][3]),
-        net_roll_moment_nm=(nrm(0), nrm(1), nrm(2)),
+        net_roll_moment_nm=net,
         fifth_wheel_moment_nm=m5,
         frame_moment_nm=mfr,
-        residual=sysm.relative_residual(z) if residual is None else residual,
+        residual=res if residual is None else residual,
         event=event,
     )
 
