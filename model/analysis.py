@@ -28,7 +28,7 @@ from .inputs import UserInputError, number
 from .precision import Precision
 from .recording import GroupRecord, Recording
 from .rollover import first_lift_many
-from .tilt import _repeat, tilt_loads_arrays
+from .tilt import _repeat, _tilted, tilt_loads_arrays, tilt_states
 from .units import DEG
 from .vehicle import SpringTable, Vehicle, VehicleError
 from .verdict import Verdict
@@ -479,6 +479,16 @@ def model_slopes(vehicles: Sequence[Vehicle], thetas: Array, conventions: str | 
     return slope  # type: ignore[no-any-return]
 
 
+def _tilt_top(rec: Recording, cgs: Mapping[str, CgAnalysis]) -> float:
+    """The largest deck angle every tilted group reached (rad)."""
+    tops = []
+    for name in cgs:
+        g = rec.group(name)
+        if g is not None and g.tilt is not None and len(g.tilt):
+            tops.append(float(np.max(np.asarray(g.tilt.theta_deg))) * DEG)
+    return min(tops) if tops else math.inf
+
+
 def _fit_thetas(cgs: Mapping[str, CgAnalysis]) -> Array:
     lo = max(c.options.fit_min_rad for c in cgs.values())
     hi = min(c.options.fit_max_rad for c in cgs.values())
@@ -549,13 +559,8 @@ def group_consistency(
     r = inv.slopes_meas - model_slope_values  # (2,)
     d = inv.d_slope_d_zs3
     sig_p = np.array([p for _, p in params]) * opts.sigma_per_precision
-    C = np.diag(inv.slopes_sigma**2)
-    if len(params):
-        C = C + (sens * sig_p[:, None] ** 2).T @ sens
-    Ci = np.linalg.inv(C)
-    dCd = float(d @ Ci @ d)
-    chi2 = float(r @ Ci @ r - (d @ Ci @ r) ** 2 / dCd) if dCd > 0 else 0.0
-    chi2 = max(chi2, 0.0)
+    Ci = np.linalg.inv(_consistency_cov(inv, params, sens, opts))
+    chi2 = _misfit_chi2(r, d, Ci)
     consistent = chi2 <= CHI2_CONSISTENT_1DOF
     best: tuple[float, str, float] | None = None
     for j, (name, _) in enumerate(params):
@@ -574,6 +579,100 @@ def group_consistency(
         suspect_change_rel=None if consistent or best is None else best[2],
         suspect_precisions=None if consistent or best is None else best[0],
     )
+
+
+# The issue's misidentified tractor suspension: the real spring 30% stiffer or softer than the one entered.
+UNCHECKED_SPRING_FACTORS = (0.7, 1.3)
+# a shift below 1% of the threshold (a third of the 3% the station holds with the truth entered) is not carried
+UNCHECKED_MATTERS_REL = 0.01
+
+
+@dataclass(frozen=True)
+class _Unchecked:
+    """The tractor rear spring at those of UNCHECKED_SPRING_FACTORS the groups' consistency test would not see, ZS3
+    re-inferred from the same slopes, when the tilt did not take up the fifth-wheel lash."""
+
+    vehicles: tuple[Vehicle, ...]
+    factors: tuple[float, ...]
+    rel_roll_deg: float  # trailer minus tractor-rear roll at the top of the fit range
+    free_deg: float  # the roll at which the lash is taken up (plate separation + lash)
+    slope_change_rel: float  # the largest relative change of a group slope over the factors
+
+
+def _consistency_cov(inv: _Inversion, params: Sequence[tuple[str, float]], sens: Array, opts: AnalysisOptions) -> Array:
+    """The slopes' covariance of the consistency test: measurement plus every input's stated precision."""
+    sig_p = np.array([p for _, p in params]) * opts.sigma_per_precision
+    C = np.diag(inv.slopes_sigma**2)
+    if len(params):
+        C = C + (sens * sig_p[:, None] ** 2).T @ sens
+    return C  # type: ignore[no-any-return]
+
+
+def _misfit_chi2(r: Array, d: Array, Ci: NDArray[Any]) -> float:
+    """Chi-square of the slopes' misfit r after the best ZS3 change along d (one degree of freedom)."""
+    dCd = float(d @ Ci @ d)
+    chi2 = float(r @ Ci @ r - (d @ Ci @ r) ** 2 / dCd) if dCd > 0 else 0.0
+    return max(chi2, 0.0)
+
+
+def _fifth_wheel_roll(v: Vehicle, theta: float, cv: str | None) -> tuple[float, float]:
+    """Trailer minus tractor-rear roll on the deck at `theta` (rad) in tilt mode, and the roll at which the lash is
+    taken up (the plate's separation roll plus the lash), rad."""
+    P = rm.model_arrays([v], cv)
+    Pt, z = _tilted(P, np.array([theta]))
+    z, ok = rm.newton(Pt, z, rm.TILT_UNKNOWNS)
+    state = z[0] if ok.all() else tilt_states(P, np.array([theta]))[0]
+    rel = abs(float(state[rm.zi(2, 4)] - state[rm.zi(1, 4)]))
+    return rel, float(P.msep[0] / P.m5[0]) + v.LASH5
+
+
+def unchecked_tractor_spring(
+    vehicle: Vehicle,
+    inv: _Inversion,
+    params: Sequence[tuple[str, float]],
+    sens: Array,
+    thetas: Array,
+    opts: AnalysisOptions,
+    theta_top: float | None = None,
+) -> _Unchecked | None:
+    """The tractor rear spring's effect near lift is checked by the tilt when the tilt takes up the fifth-wheel lash
+    (the coupling then acts as near lift) or when a 30% error of it moves the groups' slopes beyond what the
+    consistency test resolves (chi-square above its 99% point). Otherwise the vehicles that carry that error (for
+    each factor the test would not see; a nonlinear spring can show one way and not the other). theta_top: the
+    largest deck angle the fit used, rad (default: the top of `thetas`)."""
+    cv = opts.conventions
+    if vehicle.LASH5 <= 0.0 or len(inv.groups_used) < 2:
+        return None
+    top = float(thetas.max()) if theta_top is None else min(float(thetas.max()), theta_top)
+    rel, free = _fifth_wheel_roll(vehicle, top, cv)
+    if rel > free:
+        return None
+    vf = [vehicle.with_values(spring2=vehicle.spring2.scaled(f)) for f in UNCHECKED_SPRING_FACTORS]
+    s = model_slopes([vehicle, *vf], thetas, cv)
+    ds = s[1:] - s[0]
+    Ci = np.linalg.inv(_consistency_cov(inv, params, sens, opts))
+    d = inv.d_slope_d_zs3
+    unseen = [k for k, r in enumerate(ds) if _misfit_chi2(r, d, Ci) <= CHI2_CONSISTENT_1DOF]
+    if not unseen:
+        return None
+    w = 1.0 / inv.slopes_sigma**2
+    out = []
+    for k in unseen:
+        dz = -float((ds[k] * w * d).sum() / (w * d * d).sum())  # the same slopes: ZS3 takes up the slope change
+        out.append(vf[k].with_values(ZS3=max(vehicle.ZS3 + dz, vf[k].HR3 + 0.02)))
+    factors = tuple(UNCHECKED_SPRING_FACTORS[k] for k in unseen)
+    return _Unchecked(tuple(out), factors, rel / DEG, free / DEG, float(np.abs(ds[unseen] / s[0]).max()))
+
+
+def _unchecked_interval(
+    interval: tuple[float, float], threshold: float, unchecked_a: Sequence[float]
+) -> tuple[float, float] | None:
+    """The interval shifted by the threshold's shift at each unchecked spring factor (a bias on top of the other
+    inputs' uncertainty), or None when no shift reaches UNCHECKED_MATTERS_REL of the threshold."""
+    shifts = [x - threshold for x in unchecked_a if math.isfinite(x)]
+    if not shifts or max(abs(x) for x in shifts) <= UNCHECKED_MATTERS_REL * threshold:
+        return None
+    return interval[0] + min(0.0, *shifts), interval[1] + max(0.0, *shifts)
 
 
 def _inconsistency_note(c: Consistency, single_z: Mapping[str, float]) -> str:
@@ -702,7 +801,7 @@ def threshold_intervals(
     test, the Birge scaling and, when they disagree, the span of each group's own threshold), with one batch solve
     for all their draws: the batch solver's cost per call is nearly fixed up to hundreds of vehicles."""
     cv = opts.conventions
-    parts: list[tuple[Vehicle, _Inversion, Consistency | None, int, int]] = []
+    parts: list[tuple[Vehicle, _Inversion, Consistency | None, int, int, int]] = []
     batch: list[Vehicle] = []
     for meas in measured:
         inv = invert_zs3(vehicle, meas, thetas, opts.slope_systematic_rel, cv)
@@ -710,6 +809,8 @@ def threshold_intervals(
         sens = _slope_sensitivities(v, params, thetas, conventions=cv)
         cons = None
         singles: list[Vehicle] = []
+        unc = unchecked_tractor_spring(v, inv, params, sens, thetas, opts)
+        unc_v = list(unc.vehicles) if unc is not None else []
         if len(inv.groups_used) == 2:
             cons = group_consistency(inv, model_slopes([v], thetas, cv)[0], params, sens, opts)
             if not cons.consistent:
@@ -718,15 +819,16 @@ def threshold_intervals(
                     z = invert_zs3(v, {g: meas[g]}, thetas, opts.slope_systematic_rel, cv).zs3
                     singles.append(v.with_values(ZS3=max(z, v.HR3 + 0.02)))
         draws = _draw_vehicles(v, params, inv, sens, opts.mc_samples, opts, rng, 0.0)
-        parts.append((v, inv, cons, len(draws), len(singles)))
-        batch += [v, *draws, *singles]
+        parts.append((v, inv, cons, len(draws), len(singles), len(unc_v)))
+        batch += [v, *draws, *singles, *unc_v]
     a_all = first_lift_many(batch, conventions=cv).ay_g
     alpha = (1.0 - opts.confidence) / 2.0
     out: list[Interval] = []
     o = 0
-    for v, inv, cons, n_draws, n_single in parts:
+    for v, inv, cons, n_draws, n_single, n_unc in parts:
         a = a_all[o : o + 1 + n_draws + n_single]
-        o += len(a)
+        unc_a = [float(x) for x in a_all[o + len(a) : o + len(a) + n_unc]]
+        o += len(a) + n_unc
         mc = a[1 : 1 + n_draws]
         mc = mc[np.isfinite(mc)]
         lo, hi = (float(x) for x in np.quantile(mc, [alpha, 1.0 - alpha]))
@@ -734,6 +836,7 @@ def threshold_intervals(
         single_a = single_a[np.isfinite(single_a)]
         if single_a.size:
             lo, hi = min(lo, float(single_a.min())), max(hi, float(single_a.max()))
+        lo, hi = _unchecked_interval((lo, hi), float(a[0]), unc_a) or (lo, hi)
         out.append(Interval(v, float(a[0]), (lo, hi), mc, inv, cons))
     return out
 
@@ -837,8 +940,14 @@ def analyse(
                     vehicle, {gname: measured[gname]}, thetas, opts.slope_systematic_rel, cv
                 ).zs3
             consistency = group_consistency(inv, final_slopes, params, sens, opts)
-            if consistency.scale > 1.0:
-                inv = replace(inv, slopes_sigma=inv.slopes_sigma * consistency.scale)
+        # before the Birge scaling: what the consistency test resolves is judged at the slopes' own uncertainty
+        unchecked = (
+            None
+            if inv is None or sens is None
+            else unchecked_tractor_spring(vehicle, inv, params, sens, thetas, opts, _tilt_top(recording, cgs))
+        )
+        if inv is not None and consistency is not None and consistency.scale > 1.0:
+            inv = replace(inv, slopes_sigma=inv.slopes_sigma * consistency.scale)
     except (AnalysisError, VehicleError) as exc:
         return not_assessed(f"the roll model cannot represent this vehicle: {exc}", vclass, limit, notes=tuple(notes))
     if not vehicle.ZS3 < MAX_PLAUSIBLE_CG_M:
@@ -897,7 +1006,8 @@ def analyse(
     zgrid = np.linspace(max(vehicle.HR3 + 0.05, 0.5 * vehicle.ZS3), 1.5 * vehicle.ZS3, 24 if opts.tornado else 0)
     grid_v = [vehicle.with_values(ZS3=float(z)) for z in zgrid]
     single_v = [vehicle.with_values(ZS3=max(z, vehicle.HR3 + 0.02)) for z in single_z.values()]
-    batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v, *single_v]
+    unchecked_v = list(unchecked.vehicles) if unchecked is not None else []
+    batch = [vehicle, v_rigid, *draws, *tornado_v, *grid_v, *single_v, *unchecked_v]
     lift = first_lift_many(batch, conventions=cv)
     a = lift.ay_g
     threshold = float(a[0])
@@ -922,7 +1032,9 @@ def analyse(
     o += len(tornado_v)
     ga = a[o : o + len(grid_v)]
     o += len(grid_v)
-    single_a = tuple(float(x) for x in a[o:])
+    single_a = tuple(float(x) for x in a[o : o + len(single_v)])
+    o += len(single_v)
+    unchecked_a = [float(x) for x in a[o:] if math.isfinite(x)]
     alpha = (1.0 - opts.confidence) / 2.0
     lo_q, hi_q = np.quantile(mc, [alpha, 1.0 - alpha]) if mc.size >= 20 else (math.nan, math.nan)
     # center the interval on the point estimate's offsets (robust to a slightly skewed MC mean)
@@ -934,7 +1046,8 @@ def analyse(
         desc = est.parameters[name].rule if name in est.parameters else name
         tornado.append(TornadoItem(name, _describe(name, desc), prec, eff))
     tornado.sort(key=lambda t: (not math.isfinite(t.effect_g), -t.effect_g if math.isfinite(t.effect_g) else 0.0))
-    worst = sum(t.effect_g for t in tornado if math.isfinite(t.effect_g))
+    # without the tornado list (tornado=False, studies) there is no worst case to state: NaN, never zero width
+    worst = sum(t.effect_g for t in tornado if math.isfinite(t.effect_g)) if tornado else math.nan
     unsolved = len(draws) - mc.size
     if unsolved:
         notes.append(
@@ -962,6 +1075,23 @@ def analyse(
                     "REFER: with the tilted groups in disagreement the verdict depends on which group is believed"
                     f" ({', '.join(f'{x:.3f} g' for x in finite)} from each group's own CG height)"
                 )
+    widened = _unchecked_interval(interval, threshold, unchecked_a)
+    if unchecked is not None and widened is not None:
+        interval = widened
+        notes.append(
+            "the tilt did not take up the fifth-wheel lash (the trailer rolled"
+            f" {unchecked.rel_roll_deg:.2f} deg on the tractor; the lash is taken up at {unchecked.free_deg:.2f}"
+            " deg): the tractor rear suspension entry is not checked by the tilt (30% off, it moves the groups'"
+            f" slopes by {100 * unchecked.slope_change_rel:.1f}%, within what the groups' consistency test"
+            f" resolves); threshold {min(threshold, *unchecked_a):.3f}..{max(threshold, *unchecked_a):.3f} g over"
+            " a 30% misidentification, in the interval"
+        )
+        if verdict is not Verdict.REFER and verdict_for(interval, limit.limit_g, opts.policy) is Verdict.REFER:
+            verdict = Verdict.REFER
+            notes.append(
+                "REFER: the verdict depends on the tractor rear suspension, which the tilt did not check"
+                " (enter its spring curve from the vehicle's own data)"
+            )
     # what would pass: highest ZS3 whose lower bound (same interval width below) reaches the limit
     margin_below = threshold - interval[0]
     need = limit.limit_g + margin_below

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from model.analysis import AnalysisOptions, analyse
+from model.analysis import AnalysisOptions, Threshold, analyse
 from model.recording import OperatorEntries
 from model.rollover import first_lift_many
 from model.synthetic import SensorErrors, simulate_recording, with_friction_on_lowering
@@ -161,8 +161,39 @@ def test_the_softer_tractor_spring_of_test1_is_caught() -> None:
     assert d["suspect"] and d["suspect_change_rel"] is not None and d["single_thresholds_g"]
 
 
+UNCHECKED = "not checked by the tilt"
+
+
+def test_an_unchecked_tractor_spring_is_said_and_carried_into_the_interval(test2: Vehicle) -> None:
+    """Test #2's 6 deg tilt does not take up its fifth-wheel lash, so a 30% error of the tractor rear spring moves
+    the true threshold 0.287..0.301 g and the slopes by ~1.4%: the result says so, the interval holds the thresholds
+    of the spring at x0.7 and x1.3 (ZS3 from the same slopes), and the verdict REFERs when the limit is inside."""
+    real = test2.with_values(spring2=test2.spring2.scaled(0.7))
+    rec = simulate_recording(real, truth_entries(test2), seed=16)
+    r = analyse(rec, options=OPTS)
+    (note,) = [n for n in r.notes if UNCHECKED in n]
+    assert "fifth-wheel lash" in note and "tractor rear suspension" in note and "30% misidentification" in note
+    truth = true_threshold(real)
+    assert r.interval_g[0] <= truth <= r.interval_g[1]
+    assert r.interval_g[0] < truth - 0.003  # the softer spring's threshold, not just the edge of the interval
+    # a limit between the nominal lower bound and the widened one: the tilt cannot decide, so REFER
+    limits = {"general": Threshold("general", round(r.interval_g[0] + 0.004, 3), "test")}
+    assert analyse(rec, thresholds=limits, options=OPTS).verdict.value == "REFER"
+
+
+def test_no_unchecked_note_where_the_tilt_checks_the_tractor_spring_or_there_is_no_lash(test2: Vehicle) -> None:
+    test1 = load_vehicle_toml(VEHICLES / "test1.toml")  # no lash in truth; the station assumes 1.5 deg, and the
+    r1 = analyse(simulate_recording(test1, truth_entries(test1), seed=18), options=OPTS)  # slopes resolve the spring
+    assert not any(UNCHECKED in n for n in r1.notes)
+    no_lash = test2.with_values(LASH5=0.0)
+    known = {"LASH5": {"value": 0.0, "source": "fifth wheel inspected: no free play"}}
+    r2 = analyse(simulate_recording(no_lash, truth_entries(test2, known_values=known), seed=18), options=OPTS)
+    assert r2.estimate is not None and r2.estimate.vehicle.LASH5 == 0.0
+    assert not any(UNCHECKED in n for n in r2.notes)
+
+
 LIMIT_G = 0.35  # the general class's limit (the verdict a trial is judged by)
-STUDY_TRIALS = 30  # per case; the case the station cannot see runs fewer (it is a known shortfall, not a bound)
+STUDY_TRIALS = 30  # per case
 STUDY_OPTS = AnalysisOptions(mc_samples=60, tornado=False)
 
 
@@ -183,8 +214,9 @@ def random_vehicle(base: Vehicle, rng: np.random.Generator) -> Vehicle:
 def misidentified_spring_trials(name: str, factor: float, n: int, seed: int) -> list[dict[str, object]]:
     """`n` inspections of random vehicles around `name` whose tractor rear spring is `factor` x the one the
     operator enters (everything else entered true), with load noise, a tilt offset (0.1 deg, 1 sigma) and a lag
-    (0-1.2 s), each analysed by the station. Per trial: flagged (the groups disagree, a suspect entry is named and
-    the interval covers the truth), harmless (no flag, the threshold within 3% of the truth and no verdict the
+    (0-1.2 s), each analysed by the station. Per trial: flagged (the groups disagree and a suspect entry is named,
+    or the result says the tractor rear suspension is not checked by the tilt; and the interval covers the truth),
+    harmless (no flag, the threshold within 3% of the truth and no verdict the
     truth contradicts: PASS only at a true threshold >= the limit, FAIL only below it; REFER is never wrong)."""
     base = load_vehicle_toml(VEHICLES / f"{name}.toml")
     rng = np.random.default_rng(seed)
@@ -201,10 +233,12 @@ def misidentified_spring_trials(name: str, factor: float, n: int, seed: int) -> 
         assert r.assessed and r.consistency is not None, r.reason
         covers = r.interval_g[0] <= truth <= r.interval_g[1]
         wrong = (r.verdict == "PASS" and truth < LIMIT_G) or (r.verdict == "FAIL" and truth >= LIMIT_G)
-        flagged = not r.consistency.consistent and r.consistency.suspect is not None and covers
-        harmless = r.consistency.consistent and abs(r.threshold_g / truth - 1) <= 0.03 and not wrong
-        out.append({"flagged": flagged, "harmless": harmless, "covers": covers, "wrong": wrong,
-                    "error": float(r.threshold_g / truth - 1)})  # fmt: skip
+        alarm = not r.consistency.consistent and r.consistency.suspect is not None
+        unchecked = any(UNCHECKED in note for note in r.notes)
+        flagged = (alarm or unchecked) and covers
+        harmless = not alarm and not unchecked and abs(r.threshold_g / truth - 1) <= 0.03 and not wrong
+        out.append({"flagged": flagged, "harmless": harmless, "covers": covers, "wrong": wrong, "alarm": alarm,
+                    "unchecked": unchecked, "error": float(r.threshold_g / truth - 1)})  # fmt: skip
     return out
 
 
@@ -215,20 +249,12 @@ def misidentified_spring_trials(name: str, factor: float, n: int, seed: int) -> 
         ("test1", 0.7),
         ("test1", 1.3),
         ("test2", 1.3),
-        pytest.param(
-            "test2",
-            0.7,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="Test #2's softer tractor spring is invisible to a 6 deg tilt: the group slopes move <1% (within"
-                " the entries' stated precision) while the true threshold drops 2.5%; docs/measurement.md section 4",
-            ),
-        ),
+        ("test2", 0.7),
     ],
 )
 def test_a_misidentified_tractor_spring_is_caught_in_95_percent_of_trials(name: str, factor: float) -> None:
     """The trial-rate study of issue 10: flagged or harmless (misidentified_spring_trials) in >= 95% of trials."""
-    n = STUDY_TRIALS if (name, factor) != ("test2", 0.7) else 10
+    n = STUDY_TRIALS
     trials = misidentified_spring_trials(name, factor, n, seed=int(100 * factor) + len(name) + int(name[-1]))
     caught = sum(bool(t["flagged"] or t["harmless"]) for t in trials)
     assert not any(t["wrong"] and not t["flagged"] for t in trials)  # no unflagged wrong verdict
