@@ -186,6 +186,7 @@ class SimClock:
     def __init__(self, world_time: Callable[[], float], time_scale: float, *, virtual: bool = True) -> None:
         self._world_time = world_time
         self.time_scale = time_scale
+        self._virtual = virtual
         self.hold_lapse_wall_s = HOLD_LAPSE_WALL_S if virtual else PACED_HOLD_LAPSE_WALL_S
         self.died_wall_s: float | None = None  # host time the physics died: data time then runs on with the wall
         self.running = False  # the physics thread is stepping (sleeps wait for it)
@@ -335,7 +336,10 @@ class SimClock:
                 held = True
                 continue
             h.lapsed = True
-            logger.warning("simulated clock: a hold kept %.1f s of host time lapses", wall - h.since_wall)
+            # virtual time: a lapse ends repeatability, say so; wall-paced (training) it is the normal end of a
+            # slow command's hold and needs no warning
+            log_lapse = logger.warning if self._virtual else logger.debug
+            log_lapse("simulated clock: a hold kept %.1f s of host time lapses", wall - h.since_wall)
         return held
 
     def wait_settled(self) -> None:
