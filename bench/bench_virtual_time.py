@@ -2,14 +2,15 @@
 
 Environment: ``BENCH_VT_SCENARIOS`` (comma list, default ``test1``; ``all`` = every scenario),
 ``BENCH_VT_REPEAT`` (runs per scenario, default 1), ``BENCH_VT_BURNERS`` (CPU-burning processes beside the
-runs, default 0; the acceptance soak uses 2). Prints per run: wall s, data s, achieved speed, verdict, safety
-trips and device faults in the log, and a hash of the recording's tilt samples (same scenario and seed: is it
-the same recording?).
+runs, default 0; the acceptance soak uses 2). Prints per run: wall s, data s, achieved speed, verdict (and
+whether it is the scenario's expected one), safety trips and device faults in the log, and a hash of the whole
+recording (same scenario and seed: is it the same recording?); then a summary per scenario.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import multiprocessing as mp
 import os
@@ -29,14 +30,12 @@ def _burn(stop: Any) -> None:
 
 
 def _recording_hash(rec: Any) -> str:
-    h = hashlib.sha256()
-    for g in rec.groups:
-        h.update(g.name.encode())
-        if g.tilt is not None:
-            t = g.tilt
-            for col in (t.t_s, t.theta_deg, t.high_front_n, t.high_rear_n, t.low_front_n, t.low_rear_n):
-                h.update(repr([round(float(v), 9) for v in col]).encode())
-    return h.hexdigest()[:12]
+    """A hash of everything the recording holds but the host's own marks (its id, wall-clock start, version)."""
+    d = json.loads(rec.dumps())
+    for key in ("id", "started_at"):
+        d.get("inspection", {}).pop(key, None)
+    d.get("station", {}).pop("software_version", None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
 def one_run(scenario: str) -> dict[str, Any]:
@@ -46,7 +45,9 @@ def one_run(scenario: str) -> dict[str, Any]:
     cfg = load_station_config(ROOT / "config" / "station.toml")
     with TemporaryDirectory() as tmp:
         t0 = time.monotonic()
-        with SimSession(cfg, scenario, db=f"{tmp}/log.db", ticket_dir=f"{tmp}/t", virtual_time=True) as ses:
+        with SimSession(
+            cfg, scenario, db=f"{tmp}/log.db", ticket_dir=f"{tmp}/t", virtual_time=True, on_clock=True
+        ) as ses:
             d0 = ses.hw.clock.now_s()
             try:
                 summary = ses.run(step_timeout_s=1800)
@@ -58,6 +59,7 @@ def one_run(scenario: str) -> dict[str, Any]:
             trips = sum(1 for e in events if e.kind == "trip")
             faults = sum(1 for e in events if e.kind == "device" and "healthy again" not in e.text)
             rec_hash = _recording_hash(ses.inspection.recording())
+            expected = str(getattr(ses.scenario, "expected_verdict", None) or "")
         wall = time.monotonic() - t0
     return {
         "scenario": scenario,
@@ -67,6 +69,7 @@ def one_run(scenario: str) -> dict[str, Any]:
         "trips": trips,
         "faults": faults,
         "hash": rec_hash,
+        "expected": expected,
     }
 
 
@@ -84,16 +87,27 @@ def main() -> None:
         p.start()
     print(f"headless inspections in virtual time, {burners} CPU burner(s) beside them; target test1 <= 10 s wall")
     print(f"{'scenario':<16} {'wall s':>7} {'data s':>7} {'x':>6} {'trips':>5} {'faults':>6} {'hash':>12}  verdict")
+    runs: dict[str, list[dict[str, Any]]] = {}
     try:
         for name in scenarios:
             for _ in range(repeat):
                 r = one_run(name)
+                runs.setdefault(name, []).append(r)
                 x = r["data_s"] / r["wall_s"] if r["wall_s"] > 0 else 0.0
+                ok = "" if not r["expected"] or r["verdict"] == r["expected"] else f" (expected {r['expected']})"
                 print(
                     f"{name:<16} {r['wall_s']:>7.1f} {r['data_s']:>7.1f} {x:>6.1f} {r['trips']:>5} {r['faults']:>6} "
-                    f"{r['hash']:>12}  {r['verdict']}",
+                    f"{r['hash']:>12}  {r['verdict']}{ok}",
                     flush=True,
                 )
+        print(f"\n{'scenario':<16} {'runs':>4} {'hashes':>6} {'unexpected':>10} {'faults':>6} {'wall s median':>13}")
+        for name, rs in runs.items():
+            walls = sorted(r["wall_s"] for r in rs)
+            wrong = sum(1 for r in rs if r["expected"] and r["verdict"] != r["expected"])
+            print(
+                f"{name:<16} {len(rs):>4} {len({r['hash'] for r in rs}):>6} {wrong:>10} "
+                f"{sum(r['faults'] for r in rs):>6} {walls[len(walls) // 2]:>13.1f}"
+            )
     finally:
         stop.set()
         for p in procs:

@@ -39,6 +39,7 @@ DEFAULT_NODE_ID = 5
 DEFAULT_EDS = str(Path(__file__).resolve().parent.parent / "config" / "eds" / "jack_drive.eds")
 UM = 1e-6  # m per drive position/velocity unit
 PROFILE_VELOCITY_MODE = 3
+REST_POLL_S = 0.01  # clock s between two looks at the status while waiting for rest on a simulated deck's clock
 REST_VELOCITY_M_S = 0.0005  # |velocity actual| that counts as at rest, m/s (the deck then moves ~0.015 deg/s)
 
 DI_LOWER_LIMIT = 1 << 0
@@ -283,6 +284,7 @@ class JackDrive(CanopenDevice):
         stop taken) and |velocity actual| <= ``rest_m_s`` (m/s). At most ``timeout_s`` of the drive's clock;
         raises ``DeviceTimeout`` saying what it last saw."""
         end, rest = self.clock.now_s() + timeout_s, rest_m_s
+        gated = getattr(self.clock, "gated", False)  # a simulated deck's clock: look at each status in data time
         with self._cond:
             while True:
                 st = self._status
@@ -293,7 +295,14 @@ class JackDrive(CanopenDevice):
                     raise DeviceTimeout(
                         "drive", f"the jacks are not at rest {timeout_s:.1f} s after the quick stop ({seen})"
                     )
-                self._cond.wait(0.002)
+                if gated:
+                    self._cond.release()
+                    try:
+                        self.clock.sleep_s(REST_POLL_S)
+                    finally:
+                        self._cond.acquire()
+                else:
+                    self._cond.wait(0.002)
 
     def fault_reset(self) -> None:
         """Fault reset: controlword bit 7 rising edge (0x00 then 0x80), wait for SWITCH ON DISABLED, then 0x00."""

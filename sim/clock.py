@@ -38,6 +38,7 @@ from typing import Any
 
 import can
 from can.interfaces.virtual import VirtualBus
+from can.interfaces.virtual import channels_lock as virtual_channels_lock
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +61,7 @@ class _Waiter:
     sleeping: bool = True
     due_wall: float | None = None  # host time the gate first found it due (or at work)
     absent: bool = False
+    absent_after_wall_s: float = ABSENT_AFTER_WALL_S  # host s due (or at work) after which it is not waited for
     event: threading.Event = field(default_factory=threading.Event)  # set by the physics when it is due
 
 
@@ -105,12 +107,29 @@ class _Consumer:
         return not self.absent
 
 
+class _CountingQueue(queue.Queue):  # type: ignore[type-arg]
+    """A receive queue that counts the frames put into it, under its own lock, before the reader can take them:
+    a frame is then counted from the moment it is queued until its reader has handled it (a count of frames
+    taken, kept by the reader after ``get`` returns, leaves a moment in which a frame is in no count)."""
+
+    delivered = 0
+
+    def _put(self, item: Any) -> None:
+        if item:  # as can.Notifier tests it: a frame without data is falsy and never reaches a listener
+            self.delivered += 1
+        super()._put(item)
+
+
 class GatedVirtualBus(VirtualBus):  # type: ignore[misc]
-    """A python-can virtual bus that counts the frames its reader took off the queue (for the gate)."""
+    """A python-can virtual bus that counts the frames queued for its reader and those it handled (for the gate)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.taken = 0
+        counting: _CountingQueue = _CountingQueue(self.queue.maxsize)
+        with virtual_channels_lock:
+            self.channel[self.channel.index(self.queue)] = counting
+            self.queue = counting
+        self.counted = counting
         self.handled = 0
         self.sent = 0  # frames sent on this bus (the physics stops a run of steps at a step that sent one)
 
@@ -144,17 +163,12 @@ class GatedVirtualBus(VirtualBus):  # type: ignore[misc]
         if not all_sent:
             raise can.CanOperationError("Could not send message to one or more recipients")
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg, filtered = super()._recv_internal(timeout)
-        if msg:  # as can.Notifier tests it: a frame without data is falsy and never reaches a listener
-            self.taken += 1
-        return msg, filtered
-
     def pending(self) -> int:
-        """Frames queued or taken but not yet handled by every listener; 0 once the bus is shut down."""
+        """Frames queued for this bus's reader and not yet handled by every listener; 0 once the bus is shut
+        down."""
         if not getattr(self, "_open", True):
             return 0
-        return self.queue.qsize() + self.taken - self.handled
+        return self.counted.delivered - self.handled
 
 
 class HandledCounter(can.Listener):  # type: ignore[misc]
@@ -168,7 +182,7 @@ class HandledCounter(can.Listener):  # type: ignore[misc]
     def on_message_received(self, msg: can.Message) -> None:
         bus = self.bus
         bus.handled += 1
-        if bus.handled >= bus.taken and bus.queue.empty():
+        if bus.handled >= bus.counted.delivered:
             self.poke()
 
 
@@ -239,13 +253,28 @@ class SimClock:
         return any(w is not me and not w.absent and not (w.sleeping and w.wake_s > now) for w in self._waiters.values())
 
     @contextmanager
-    def participant(self) -> Iterator[None]:
+    def participant(self, absent_after_wall_s: float = ABSENT_AFTER_WALL_S) -> Iterator[None]:
         """While in this block the calling thread keeps time on this clock: between two ``sleep_s`` calls the
-        physics waits for it, so its periodic work happens at its data time however busy the host."""
+        physics waits for it, so its periodic work happens at its data time however busy the host. Nested blocks of
+        one thread are one participation (the outermost ends it). ``absent_after_wall_s``: host s at work after
+        which the thread is no longer waited for (a thread that waits on the host for something only data time
+        brings would otherwise stop the deck for good)."""
         me = threading.get_ident()
         with self._lock:
-            self._waiters[me] = _Waiter(threading.current_thread().name, True, self._world_time(), sleeping=False)
-            self.changes += 1
+            w = self._waiters.get(me)
+            nested = w is not None and w.participant
+            if not nested:
+                self._waiters[me] = _Waiter(
+                    threading.current_thread().name,
+                    True,
+                    self._world_time(),
+                    sleeping=False,
+                    absent_after_wall_s=absent_after_wall_s,
+                )
+                self.changes += 1
+        if nested:  # already on the clock: the outer block ends it
+            yield
+            return
         try:
             # start on the grid: periodic threads then wake at the same steps, in one gate round (again if the
             # physics stepped past the grid while this thread came on the books)
@@ -315,12 +344,12 @@ class SimClock:
                     continue
                 if w.due_wall is None:
                     w.due_wall = wall
-                elif wall - w.due_wall > ABSENT_AFTER_WALL_S:
+                elif wall - w.due_wall > w.absent_after_wall_s:
                     w.absent = True
                     logger.warning(
                         "simulated clock: thread %s did not get on for %.0f s of host time: no longer waited for",
                         w.name,
-                        ABSENT_AFTER_WALL_S,
+                        w.absent_after_wall_s,
                     )
                     continue
                 limit = now_s

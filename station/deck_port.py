@@ -12,14 +12,17 @@ A quick stop drops the commands still queued. The port also stops the jacks itse
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from drivers.canopen_common import timekeeping
 from drivers.cia402 import Cia402State, is_fault
 from drivers.errors import DeviceFault, DeviceTimeout
 from model.recording import AxleGeometry
@@ -36,6 +39,7 @@ from .ports import (
     SampleCallback,
     StripEvent,
 )
+from .strip_positions import PadGeometry, PadSample, front_position_at
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +55,9 @@ _STATES: dict[Cia402State, DriveState] = {
     Cia402State.UNKNOWN: DriveState.UNKNOWN,
 }
 _PADS = ("high_front", "high_rear", "low_front", "low_rear")
+REST_MIN_LOAD_N = 2000.0  # a load on the pads this large (tare removed) is a vehicle (the lightest axle: ~10 kN)
+REST_JOIN_S = 0.5  # rest samples closer than this (host s) make one interval
+PAD_SAMPLES_KEPT = 60_000  # loaded pad samples kept for the axle positions: 10 min at 100 Hz
 # A quick stop brakes the jacks with the drive's quick-stop deceleration (0x6085, 0.1 m/s^2 on the simulated
 # drive). Enabling the drive before they are at rest (enable operation from QUICK STOP ACTIVE is transition 16;
 # a re-enable from SWITCH ON DISABLED is as quick) finishes the stop with the profile deceleration (0.02 m/s^2):
@@ -70,7 +77,10 @@ def _no_hold() -> None:
 
 
 class HardwareDeckPort:
-    """DeckPort over a DeckHardware. ``clock``: host seconds (monotonic) for the receive stamps."""
+    """DeckPort over a DeckHardware. ``clock``: host seconds (monotonic) for the receive stamps.
+    ``strip_to_scale_m``: from the strip's centre line to the pads' entry-end cell line (config [deck]
+    scale_start_x_m - strip_x_m), m; given, the drive axles' distances behind the front axle come from the pads
+    (station.strip_positions) and survive a stop between the crossings."""
 
     def __init__(
         self,
@@ -82,6 +92,7 @@ class HardwareDeckPort:
         tare_low_n: float = 0.0,
         max_rate_rad_s: float = 1.0 * DEG,
         clock: Callable[[], float] = time.monotonic,
+        strip_to_scale_m: float | None = None,
     ):
         self.hw = hw
         self.kin = hw.kinematics
@@ -93,14 +104,28 @@ class HardwareDeckPort:
         self._direction = 0  # +1 raising, -1 lowering, 0 still: for the limit-switch stops
         self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
         self._axles_from = -1
-        self._pending: queue.SimpleQueue[tuple[int, str, float, Callable[[], None]] | None] = queue.SimpleQueue()
+        # the vehicle at rest on the pads (the indicator's motion flag off, a load on them): host-time intervals
+        # [start, end, sum of totals, samples], so the strip decoder does not take a distance across a stop for one
+        # travelled at the crossing speed
+        self._rest_host: list[list[float]] = []
+        self._strip_offset_s: float | None = None  # strip device time - host time, s (latest strip event)
+        # loaded pad samples (host time, far-end cells, total), for the axle positions across a stop
+        self._pad_geometry = (
+            None if strip_to_scale_m is None else PadGeometry(float(strip_to_scale_m), float(scale_length_m))
+        )
+        self._pad_samples: deque[PadSample] = deque(maxlen=PAD_SAMPLES_KEPT)
+        self._pending: queue.SimpleQueue[tuple[int, str, float] | None] = queue.SimpleQueue()
         self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()  # "call" commands, in order
         self._gen = 0  # bumped by stop_now: queued commands of an older generation are dropped
         self._lock = threading.Lock()
         self.command_errors: list[str] = []
         self._safe_stopped = False
         self._stopping = False  # a quick stop sent; the jacks not yet seen at rest after it
-        self._release: Callable[[], None] = _no_hold  # the running command's hold on the clock (command thread)
+        # a virtual clock (sim/clock.py) is held while commands are queued or running, so each is done at the data
+        # time it was given (the simulated drive answers at once); not while the command thread waits in data time
+        self._outstanding = 0  # commands queued or running
+        self._awaiting = False  # the command thread waits for the jacks to come to rest (in data time)
+        self._clock_release: Callable[[], None] = _no_hold
         self._worker = threading.Thread(target=self._run, name="deck-commands", daemon=True)
         self._worker.start()
         hw.drive.add_listener(self._on_drive)
@@ -140,11 +165,15 @@ class HardwareDeckPort:
         self._emit(AngleSample(None if counter is None else int(counter), self.clock(), r.angle_rad))
 
     def _on_strip(self, ev: Any) -> None:
+        dev = getattr(ev, "device_t_s", None)
+        if isinstance(dev, (int, float)):
+            self._strip_offset_s = float(dev) - self.clock()
         self._emit(StripEvent(None, self.clock(), frozenset(ev.closed)))
 
     def _on_loads(self, p: Any) -> None:
         t = self._tare
         loads = PadLoads(p.high_front_n - t[0], p.high_rear_n - t[1], p.low_front_n - t[2], p.low_rear_n - t[3])
+        self._note_rest(loads, bool(p.motion))
         faults = (
             tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o)
             + tuple(f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f)
@@ -217,16 +246,27 @@ class HardwareDeckPort:
         return hold() if callable(hold) else _no_hold
 
     def _enqueue(self, name: str, value: float = 0.0) -> None:
-        release = self._hold_clock()  # a virtual clock waits until the worker has done the command
         with self._lock:
-            self._pending.put((self._gen, name, value, release))
+            self._outstanding += 1
+            self._hold_while_busy()
+            self._pending.put((self._gen, name, value))
+
+    def _hold_while_busy(self) -> None:
+        """Hold the clock if commands are outstanding and none waits in data time (the caller holds the lock)."""
+        if self._outstanding > 0 and not self._awaiting and self._clock_release is _no_hold:
+            self._clock_release = self._hold_clock()
+
+    def _let_clock_go(self) -> None:
+        """Release the clock (the caller holds the lock)."""
+        release, self._clock_release = self._clock_release, _no_hold
+        release()
 
     def _run(self) -> None:
         while True:
             item = self._pending.get()
             if item is None:
                 return
-            gen, name, value, self._release = item
+            gen, name, value = item
             try:
                 with self._lock:
                     stale = gen != self._gen and name in ("rate", "enable")
@@ -240,9 +280,10 @@ class HardwareDeckPort:
                 log.error("deck command %s failed: %s", name, msg)
             finally:
                 self._quick_stop_again_if_overtaken(gen, name)
-                # a virtual clock is held until the command is done: its frames go out, and the drive answers,
-                # at the data time the command was given (the simulated drive answers at once)
-                self._release()
+                with self._lock:
+                    self._outstanding -= 1
+                    if self._outstanding == 0:
+                        self._let_clock_go()
 
     def _execute(self, name: str, value: float) -> None:
         drive = self.hw.drive
@@ -322,9 +363,18 @@ class HardwareDeckPort:
             if not self._stopping:
                 return
             gen = self._gen
-        self._release()  # the jacks brake in data time: a held clock would never see them at rest
+            self._awaiting = True  # the jacks brake in data time: a held clock would never see them at rest
+            self._let_clock_go()
         try:
-            drive.wait_at_rest(QUICK_STOP_REST_S)
+            # on a simulated deck's clock this thread then keeps time on it: it looks at each status at its data
+            # time, and holds the clock again before it leaves it (the rest of the command at the same data time)
+            with timekeeping(self.hw.clock):
+                try:
+                    drive.wait_at_rest(QUICK_STOP_REST_S)
+                finally:
+                    with self._lock:
+                        self._awaiting = False
+                        self._hold_while_busy()
         except DeviceTimeout as exc:
             drive.disable()
             done = self.safe_stop(f"the jacks did not come to rest after a quick stop: {exc.user_message}")
@@ -333,8 +383,6 @@ class HardwareDeckPort:
                 f"{exc.user_message}: drive disabled, its brake holds the deck ({'; '.join(done)})",
                 "check the drive's quick stop (0x6085, 0x605A) and brake, then acknowledge and lower the deck",
             ) from exc
-        finally:
-            self._release = self._hold_clock()  # the rest of the command at the data time the host lets it
         with self._lock:
             if gen == self._gen:  # no newer quick stop meanwhile
                 self._stopping = False
@@ -377,15 +425,78 @@ class HardwareDeckPort:
         return fn() if callable(fn) else None
 
     # --- readings -------------------------------------------------------------------------
+    def _note_rest(self, loads: PadLoads, motion: bool) -> None:
+        """Keep the host-time intervals in which a vehicle stood on the pads (no motion, a load on them), and the
+        loaded samples."""
+        total = loads.high_front_n + loads.high_rear_n + loads.low_front_n + loads.low_rear_n
+        if total < REST_MIN_LOAD_N:
+            return
+        now = self.clock()
+        if self._pad_geometry is not None:
+            self._pad_samples.append(PadSample(now, loads.high_front_n + loads.low_front_n, total))
+        if motion:
+            return
+        rest = self._rest_host
+        if rest and now - rest[-1][1] <= REST_JOIN_S:
+            rest[-1][1] = now
+            rest[-1][2] += total
+            rest[-1][3] += 1
+        else:
+            rest.append([now, now, total, 1])
+            del rest[:-100]
+
+    def _stops_device_s(self) -> tuple[tuple[float, float], ...]:
+        """The rest intervals on the strip's device time, s (none known before the first strip event)."""
+        off = self._strip_offset_s
+        if off is None:
+            return ()
+        return tuple((r[0] + off, r[1] + off) for r in self._rest_host)
+
+    def _positions_from_pads(self, groups: list[Any]) -> list[Any]:
+        """The drive group's axles with their distance behind the front axle from the pads (the front group alone
+        on them as each crosses the strip), where the pads can tell; the strip's own values elsewhere."""
+        geo, off = self._pad_geometry, self._strip_offset_s
+        if geo is None or off is None or len(groups) < 2 or groups[1].name != "tractor_rear":
+            return groups
+        samples = list(self._pad_samples)
+        # the front group's own spread: the pads see its centre, its first axle is half its length ahead
+        first = groups[0].axles
+        spread = (first[-1].behind_front_m or 0.0) / 2 if len(first) > 1 else 0.0
+        axles: list[Any] = []
+        measured: list[tuple[float, float]] = []  # the drive axles placed so far, behind the front group's centre
+        for a in groups[1].axles:
+            t_host = a.t_on_s + a.duration_s / 2 - off
+            # the front group's load alone: the weighing nearest the crossing (it may stop before or after it);
+            # a weighing of anything else does not match the pads' total at the crossing, and places nothing
+            near = min(self._rest_host, key=lambda r: min(abs(r[0] - t_host), abs(r[1] - t_host)), default=None)
+            got = None
+            if near is not None:
+                got = front_position_at(samples, t_host, geo, near[2] / near[3], a.speed_mps, measured)
+            if got is None:
+                axles.append(a)
+                continue
+            measured.append(got)
+            axles.append(
+                dataclasses.replace(
+                    a, behind_front_m=got[0] + spread, behind_front_precision_m=got[1], position_note=""
+                )
+            )
+        return [groups[0], dataclasses.replace(groups[1], axles=tuple(axles)), *groups[2:]]
+
     def decoded_groups(self) -> tuple[tuple[str, tuple[AxleGeometry, ...]], ...]:
-        """Axle groups decoded from the strip's contacts (cached until a new contact arrives)."""
+        """Axle groups decoded from the strip's contacts (cached until a new contact arrives). Each axle carries
+        its distance behind the first axle (the tractor wheelbase's source) unless the vehicle stood still or
+        changed speed between their crossings (logged)."""
         n = len(self.hw.strip.contacts)
         if n != self._axles_from:
             try:
-                groups = self.hw.strip.decode()
+                groups = self._positions_from_pads(list(self.hw.strip.decode(stops_s=self._stops_device_s())))
             except Exception as exc:  # noqa: BLE001 - a decode error keeps the last good groups
                 log.warning("strip decode: %s", getattr(exc, "user_message", exc))
             else:
+                notes = {a.position_note for g in groups for a in g.axles if getattr(a, "position_note", "")}
+                for note in sorted(notes):
+                    log.info("strip: %s", note)
                 self._groups = tuple(
                     (g.name, tuple(AxleGeometry(**a.as_geometry_dict()) for a in g.axles)) for g in groups
                 )
@@ -394,6 +505,8 @@ class HardwareDeckPort:
 
     def reset_strip(self) -> None:
         self.hw.strip.reset_contacts()
+        self._rest_host = []
+        self._pad_samples.clear()
         self._groups = ()
         self._axles_from = -1
 

@@ -143,6 +143,7 @@ def open_station(
     analyse: Callable[[Any], Any] | None = None,
     deck_angle_rad: float = 0.0,
     office: str | None = None,
+    on_clock: bool = False,
 ) -> Iterator[Station]:
     """The station for ``config``, devices open and acquisition running; closed in reverse order on exit.
 
@@ -156,7 +157,10 @@ def open_station(
     (the console runs it in a process of its own). ``deck_angle_rad``: the simulated deck starts tilted at this
     angle, as a crash of the station left it (the screw jacks hold the deck where they stopped): the inspection
     then starts in recovery. ``office``: the office database to upload to in the background (default ``[fleet]
-    office_url``; "" or none: no upload). Errors carry a user_message.
+    office_url``; "" or none: no upload). ``on_clock``: on virtual time, the calling thread stays on the simulated
+    clock until the block ends (its waits must then be data-time sleeps: the automatic operator), so its first
+    action comes at the same data time in every run. Either way, on virtual time the start-up itself is on the
+    clock: data time moves only while the start-up waits for the devices. Errors carry a user_message.
     """
     from station.calibration import CalibrationService
     from station.deck_port import HardwareDeckPort, SimVehicleMover
@@ -198,82 +202,111 @@ def open_station(
             if deck_angle_rad:
                 _tilt_sim_deck(deck, deck_angle_rad)
             the_scenario = load_scenario(scenario) if scenario else None
-        hw = build_hardware(cfg, sim=use_sim, sim_deck=deck, time_scale=scale)
-        closing(hw)
-        d = cfg.deck
-        port = HardwareDeckPort(
-            hw,
-            max_angle_rad=d.max_angle_rad,
-            scale_length_m=d.scale_end_x_m - d.scale_start_x_m,
-            tare_high_n=d.pad_tare_high_n,
-            tare_low_n=d.pad_tare_low_n,
-            clock=hw.clock.now_s,
-        )
-        closing(port)
-        insp = Inspection(
-            port,
-            inspection_config or inspection_config_from(cfg),
-            sink=LogSampleSink(writer),
-            log_store=store,
-            clock=hw.clock.now_s,
-            ticket_writer=store.ticket_writer,
-            entries_check=entries_problem,
-            **({} if analyse is None else {"analyse": analyse}),
-        )
-        insp.open()
-        closing(insp)
-        calibration = CalibrationService(
-            hw,
-            port,
-            insp,
-            repo,
-            cfg.station.id,
-            interval_days=cfg.calibration.interval_days,
-            policy=cfg.calibration.overdue,
-            full_scale_n=cfg.loadcells.full_scale_n,
-            level_tol_rad=insp.config.safety.level_tol_rad,
-        )
-        insp.start_checks.append(calibration.start_refusal)
-        mover = training = None
-        if deck is not None:
-            if getattr(deck.world, "vehicle", None) is not None:
-                mover = SimVehicleMover(
-                    deck.world.vehicle,
-                    (d.scale_start_x_m + d.scale_end_x_m) / 2,
-                    float(getattr(the_scenario, "approach_speed_mps", 1.0)),
-                    scale_m=(d.scale_start_x_m, d.scale_end_x_m),
-                    strip_x_m=d.strip_x_m,
-                )
-            training = TrainingControls(deck, mover, the_scenario)
-        sync = None
-        office_url = office if office is not None else cfg.fleet.office_url
-        if office_url:
-            from station.fleet.background import BackgroundSync
-            from station.fleet.sync import Syncer
-            from station.log.db import resolve_url
+        startup = _StartupOnClock(deck)
+        try:
+            hw = build_hardware(cfg, sim=use_sim, sim_deck=deck, time_scale=scale)
+            closing(hw)
+            d = cfg.deck
+            port = HardwareDeckPort(
+                hw,
+                max_angle_rad=d.max_angle_rad,
+                scale_length_m=d.scale_end_x_m - d.scale_start_x_m,
+                tare_high_n=d.pad_tare_high_n,
+                tare_low_n=d.pad_tare_low_n,
+                clock=hw.clock.now_s,
+            )
+            closing(port)
+            insp = Inspection(
+                port,
+                inspection_config or inspection_config_from(cfg),
+                sink=LogSampleSink(writer),
+                log_store=store,
+                clock=hw.clock.now_s,
+                ticket_writer=store.ticket_writer,
+                entries_check=entries_problem,
+                **({} if analyse is None else {"analyse": analyse}),
+            )
+            insp.open()
+            closing(insp)
+            calibration = CalibrationService(
+                hw,
+                port,
+                insp,
+                repo,
+                cfg.station.id,
+                interval_days=cfg.calibration.interval_days,
+                policy=cfg.calibration.overdue,
+                full_scale_n=cfg.loadcells.full_scale_n,
+                level_tol_rad=insp.config.safety.level_tol_rad,
+            )
+            insp.start_checks.append(calibration.start_refusal)
+            mover = training = None
+            if deck is not None:
+                if getattr(deck.world, "vehicle", None) is not None:
+                    mover = SimVehicleMover(
+                        deck.world.vehicle,
+                        (d.scale_start_x_m + d.scale_end_x_m) / 2,
+                        float(getattr(the_scenario, "approach_speed_mps", 1.0)),
+                        scale_m=(d.scale_start_x_m, d.scale_end_x_m),
+                        strip_x_m=d.strip_x_m,
+                    )
+                training = TrainingControls(deck, mover, the_scenario)
+            sync = None
+            office_url = office if office is not None else cfg.fleet.office_url
+            if office_url:
+                from station.fleet.background import BackgroundSync
+                from station.fleet.sync import Syncer
+                from station.log.db import resolve_url
 
-            # after the log is open and upgraded; a bad URL is refused here, before the first round
-            syncer = Syncer(resolve_url(log_url(cfg, db)), office_url, cfg.station.id)
-            sync = BackgroundSync(syncer, cfg.fleet.interval_s)
-            closing(sync)
-            sync.start()
-        yield Station(
-            cfg,
-            repo,
-            writer,
-            store,
-            hw,
-            port,
-            insp,
-            calibration,
-            tdir,
-            recovered,
-            deck,
-            mover,
-            training,
-            the_scenario,
-            sync=sync,
-        )
+                # after the log is open and upgraded; a bad URL is refused here, before the first round
+                syncer = Syncer(resolve_url(log_url(cfg, db)), office_url, cfg.station.id)
+                sync = BackgroundSync(syncer, cfg.fleet.interval_s)
+                closing(sync)
+                sync.start()
+            station = Station(
+                cfg,
+                repo,
+                writer,
+                store,
+                hw,
+                port,
+                insp,
+                calibration,
+                tdir,
+                recovered,
+                deck,
+                mover,
+                training,
+                the_scenario,
+                sync=sync,
+            )
+        except BaseException:
+            startup.leave()  # before the stack closes the devices: their threads' last sleeps need data time
+            raise
+        if on_clock:
+            stack.callback(startup.leave)  # undone first: closing waits for the threads' sleeps in data time
+        else:
+            startup.leave()
+        yield station
+
+
+class _StartupOnClock:
+    """The opening thread on a virtual clock (sim/clock.py) from before the deck's physics starts: data time
+    moves only while it sleeps in data time (waiting for the devices), so the station is up at the same data time
+    in every run, however long the host takes to build it."""
+
+    ABSENT_AFTER_WALL_S = 120.0  # host s: a start-up (or an operator) at work this long is no longer waited for
+
+    def __init__(self, deck: Any) -> None:
+        self._block: Any = None
+        if deck is not None and getattr(getattr(deck, "config", None), "virtual_time", False):
+            self._block = deck.clock.participant(self.ABSENT_AFTER_WALL_S)
+            self._block.__enter__()
+
+    def leave(self) -> None:
+        block, self._block = self._block, None
+        if block is not None:
+            block.__exit__(None, None, None)
 
 
 def _quietly(close: Callable[[], Any], what: str) -> None:

@@ -4,8 +4,11 @@ these tests do not depend on the host's speed: the assertions hold however slow 
 
 from __future__ import annotations
 
+import itertools
+import json
 import threading
 import time
+from typing import Any
 
 import pytest
 
@@ -116,38 +119,55 @@ def test_a_starved_station_sees_no_late_frame_and_no_silent_device() -> None:
         hw.close()
 
 
-def _tilt_columns(rec: object) -> dict[str, list[tuple[float, ...]]]:
-    out: dict[str, list[tuple[float, ...]]] = {}
-    for g in rec.groups:  # type: ignore[attr-defined]
-        t = g.tilt
-        if t is not None:
-            cols = (t.t_s, t.theta_deg, t.high_front_n, t.high_rear_n, t.low_front_n, t.low_rear_n)
-            out[g.name] = [tuple(float(v) for v in c) for c in cols]
-    return out
+def _recording_data(rec: Any) -> dict[str, Any]:
+    """Everything a recording holds but the host's own marks (the log's id, the wall-clock start, the version)."""
+    d: dict[str, Any] = json.loads(rec.dumps())
+    for key in ("id", "started_at"):
+        d["inspection"].pop(key, None)
+    d["station"].pop("software_version", None)
+    return d
 
 
-# Not yet exact: in about every other run in this module the deck's tilt motion lands a few ms off (the same
-# data times, an angle two samples apart) or the tilt starts later. Host-timed work is left in the deck's command
-# thread (station/deck_port.py: the enable sequence, the wait for rest after a quick stop releases the hold).
-@pytest.mark.xfail(reason="the deck's command thread still has host-timed waits (station/deck_port.py)", strict=False)
+def _slow_host(ses: Any) -> None:
+    """Make the station's threads slow and uneven, as a busy host does: the CAN receive thread, the load-cell
+    reader and the command thread each lose host time at some of their samples."""
+    count = itertools.count()
+
+    def lag(_sample: object) -> None:
+        n = next(count)
+        if n % 7 == 0:
+            time.sleep(0.003)
+        elif n % 3 == 0:
+            time.sleep(0.0005)
+
+    ses.hw.inclinometer.add_listener(lag)
+    ses.hw.loadcells.add_listener(lag)
+    ses.hw.drive.add_listener(lag)
+    time.sleep(0.5)  # and a slow start-up
+
+
 @pytest.mark.timeout(900)
 def test_the_same_scenario_gives_the_same_recording_bit_for_bit_on_a_busy_host(tmp_path: object) -> None:
-    """Issue 12: given a scenario and its seed, a virtual-time run records the same samples, bit for bit, however
-    the host schedules the threads (in the suite the other test worker keeps the host busy)."""
+    """Issue 12: given a scenario and its seed, a virtual-time run records the same data, bit for bit, however
+    the host schedules the threads: the second run's station threads are made slow and uneven on purpose (and in
+    the suite the other test worker keeps the host busy)."""
     from station.cli.inspect import SimSession
 
     cfg = load_station_config("config/station.toml")
     runs = []
     for n in range(2):
-        with SimSession(cfg, "test2", db=f"{tmp_path}/log{n}.db", ticket_dir=f"{tmp_path}/t{n}") as ses:
+        with SimSession(cfg, "test2", db=f"{tmp_path}/log{n}.db", ticket_dir=f"{tmp_path}/t{n}", on_clock=True) as ses:
+            if n == 1:
+                _slow_host(ses)
             summary = ses.run(step_timeout_s=600)
-            runs.append((summary["verdict"], _tilt_columns(ses.inspection.recording())))
-    (v0, rec0), (v1, rec1) = runs
-    assert v0 == v1
-    assert set(rec0) == {"tractor_rear", "trailer"} and len(rec0["trailer"][0]) > 1000
-    for name in rec0:
-        for c0, c1 in zip(rec0[name], rec1[name], strict=True):
-            assert c0 == c1, f"{name}: the recordings differ"
+            runs.append((summary, _recording_data(ses.inspection.recording())))
+    (s0, rec0), (s1, rec1) = runs
+    assert s0["verdict"] == s1["verdict"] and s0["analysis"]["threshold_g"] == s1["analysis"]["threshold_g"]
+    trailer = next(g for g in rec0["groups"] if g["name"] == "trailer")
+    assert len(trailer["tilt"]["t_s"]) > 1000
+    for g0, g1 in zip(rec0["groups"], rec1["groups"], strict=True):
+        assert g0 == g1, f"{g0['name']}: the recordings differ"
+    assert rec0 == rec1
 
 
 def test_a_thread_keeps_time_from_the_grid_so_periodic_threads_wake_at_the_same_steps() -> None:
@@ -218,3 +238,50 @@ def test_a_tilt_command_reaches_the_drive_at_the_data_time_it_was_given(monkeypa
     finally:
         port.close()
         hw.close()
+
+
+def test_a_thread_on_the_clock_stays_on_it_through_a_nested_block() -> None:
+    deck = _virtual_deck()
+    try:
+        with deck.clock.participant():
+            with timekeeping(deck.clock):  # e.g. run_auto inside an open_station(on_clock=True)
+                deck.clock.sleep_s(0.02)
+            t = deck.clock.now_s()
+            time.sleep(0.2)  # host work while on the clock: data time stands still
+            assert deck.clock.now_s() == t
+    finally:
+        deck.stop()
+
+
+def test_the_station_is_up_at_the_same_data_time_however_long_its_start_up_takes_on_the_host(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 12: the start-up is on the virtual clock (data time moves only while it waits for the devices), and
+    with ``on_clock`` the opening thread stays on it: its first action comes at the same data time."""
+    import station.calibration
+    from station.session import open_station
+
+    real_init = station.calibration.CalibrationService.__init__
+    lag_s = [0.0]
+
+    def slow_init(self: Any, *args: Any, **kwargs: Any) -> None:
+        time.sleep(lag_s[0])  # a busy host, late in the start-up
+        real_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(station.calibration.CalibrationService, "__init__", slow_init)
+    cfg = load_station_config("config/station.toml")
+    up_at = []
+    for n, lag_s[0] in enumerate((0.0, 1.0)):
+        with open_station(
+            cfg,
+            sim=True,
+            scenario="test1",
+            virtual_time=True,
+            on_clock=True,
+            db=str(tmp_path / f"log{n}.db"),
+            ticket_dir=tmp_path / "t",
+        ) as st:
+            up_at.append(st.hw.clock.now_s())
+            time.sleep(0.3)  # the caller's host work: data time stands still while it keeps the clock
+            assert st.hw.clock.now_s() == up_at[-1]
+    assert up_at[0] == up_at[1] and up_at[0] > 0.0

@@ -25,9 +25,7 @@ HELP = "run an inspection headless (on the simulated deck with --sim --scenario 
 EXIT_VERDICT = 0  # PASS, FAIL or REFER: a ticket with a verdict was printed
 EXIT_NOT_ASSESSED = 3  # the inspection ended NOT ASSESSED (a ticket says why)
 EXIT_ABORTED = 4  # the inspection was aborted before a verdict (a step timed out, a fault, an interrupt)
-EXIT_CODES_HELP = (
-    "exit status: 0 a verdict (PASS/FAIL/REFER), 3 NOT ASSESSED, 4 aborted before a verdict, 2 bad input"
-)
+EXIT_CODES_HELP = "exit status: 0 a verdict (PASS/FAIL/REFER), 3 NOT ASSESSED, 4 aborted before a verdict, 2 bad input"
 log = logging.getLogger(__name__)
 
 
@@ -73,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         ticket_dir=args.ticket_dir,
         time_scale=args.time_scale,
         virtual_time=not getattr(args, "wall_clock", False),
+        on_clock=True,
     ) as ses:
         if ses.recovered:
             print(
@@ -121,6 +120,8 @@ class SimSession:
     ``deck_angle_rad``: the simulated deck starts tilted at this angle, as a crash of the station left it (the
     screw jacks hold the deck where they stopped): the inspection then starts in recovery. ``virtual_time`` (default
     on: headless runs and tests): see open_station; False paces the deck by the wall clock at ``time_scale``.
+    ``on_clock``: the calling thread stays on the virtual clock until ``close()`` (open_station), so ``run()``
+    starts at the same data time in every run: only for a caller whose waits are data-time sleeps (``run()``).
     """
 
     def __init__(
@@ -135,6 +136,7 @@ class SimSession:
         analyse: Any = None,
         deck_angle_rad: float = 0.0,
         virtual_time: bool | None = True,
+        on_clock: bool = False,
     ):
         self._stack = ExitStack()
         self.station = st = self._stack.enter_context(
@@ -149,6 +151,7 @@ class SimSession:
                 inspection_config=inspection_config,
                 analyse=analyse,
                 deck_angle_rad=deck_angle_rad,
+                on_clock=on_clock and bool(virtual_time),
             )
         )
         self.cfg, self.repo, self.writer, self.store = st.config, st.repo, st.writer, st.store
