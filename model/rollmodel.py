@@ -32,6 +32,7 @@ Everything here is vectorised over a leading batch axis N; the single-vehicle so
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -756,8 +757,20 @@ def kernel() -> Any:
         try:
             from . import kernel as k
 
+            # one small call: numba or llvmlite that imports but cannot compile or load here (a broken cache, a CPU
+            # it was not built for) is found now, and the reference serves instead of a failing solve
+            eye = np.eye(16)
+            if k.orientation(eye[:15].copy(), eye[15].copy(), np.ones(16)) not in (1.0, -1.0):
+                raise RuntimeError("the kernels' smoke check gave a wrong orientation")
             _KERNEL = k
         except ImportError:
+            _KERNEL = False
+        except Exception as exc:  # noqa: BLE001 - any failure of the compiled path leaves the reference
+            logging.getLogger(__name__).warning(
+                "the compiled roll-model kernels cannot run here (%s: %s): the reference formulation is used",
+                type(exc).__name__,
+                exc,
+            )
             _KERNEL = False
     return _KERNEL or None
 

@@ -82,6 +82,22 @@ def test_kernel_is_in_use() -> None:
     assert rm.ScalarSystem(rm.model_arrays([_base("test1")]))._kp is not None
 
 
+def test_kernels_that_cannot_run_here_leave_the_reference_with_a_warning(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    def broken(*_args: object) -> float:
+        raise RuntimeError("LLVM ERROR: cannot select")  # numba that imports but cannot compile or load here
+
+    monkeypatch.setattr(rm, "_KERNEL", None)
+    monkeypatch.setattr(k, "orientation", broken)
+    assert rm.kernel() is None
+    assert "reference formulation is used" in caplog.text and "LLVM ERROR" in caplog.text
+    res = solve_exact(_base("test1"))
+    with rm.reference_only():
+        ref = solve_exact(_base("test1"))
+    assert res.lifts and _close(res.lifts[0].ay_g, ref.lifts[0].ay_g)
+
+
 def test_equations_agree_with_generic_equations() -> None:
     rng = np.random.default_rng(5)
     for v in _vehicles():
