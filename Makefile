@@ -31,7 +31,7 @@ lint: venv
 # station (pytest.mark.xdist_group) runs whole on one worker
 TEST_WORKERS ?= 2
 test: lint
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 bench: venv
 	$(PY) -m bench
