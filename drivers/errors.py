@@ -8,7 +8,9 @@ DeviceError
   ConfigurationError the driver was given an impossible configuration
 
 Every error carries ``device`` (a short name such as "drive", "inclinometer", "strip", "loadcells") and a
-``user_message`` that says what is wrong and what to do.
+``user_message`` that says what is wrong and what to do. drivers cannot import the station, so station/errors.py
+registers ``DeviceError`` as a virtual subclass of ``station.errors.UserFacingError`` (the project's one test for
+an error shown to the operator).
 """
 
 from __future__ import annotations

@@ -13,23 +13,22 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 import unicodedata
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from .errors import ModelError
+
 ErrorFactory = Callable[[str], Exception]
 MAX_TOML_BYTES = 16 * 1024 * 1024  # a station/vehicle/catalogue file is a few kB; refuse a runaway file
 MAX_DATA_BYTES = 2 * 1024 * 1024 * 1024  # a recording / sample file (1M samples is about 100 MB of JSON)
 
 
-class UserInputError(ValueError):
+class UserInputError(ModelError, ValueError):
     """Base of the errors for bad input: ``user_message`` says what is wrong and what to do (shown, no traceback)."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 def _raise(error: ErrorFactory, message: str) -> NoReturn:
@@ -47,10 +46,21 @@ def read_text(
             _raise(error, f"{what} {p}: {size} bytes is far more than such a file holds; is it the right file?")
         data = p.read_bytes()
     except OSError as exc:
-        _raise(error, f"cannot read {what} {p}: {exc.strerror or exc}")
+        _raise(error, f"cannot read {what} {p}: {exc.strerror or exc}{_os_hint(exc)}")
     except ValueError:  # a NUL byte in the path
         _raise(error, f"cannot read {what} {escape_control(str(p))}: the file name holds a NUL character")
     return decode_text(data, f"{what} {p}", error)
+
+
+def _os_hint(exc: OSError) -> str:
+    """What to do about a file that cannot be read ("" when there is nothing better to say than the error)."""
+    if isinstance(exc, FileNotFoundError):
+        return " (check the file name and the directory)"
+    if isinstance(exc, IsADirectoryError):
+        return " (give a file, not a directory)"
+    if isinstance(exc, PermissionError):
+        return " (check the file's permissions: the station must be allowed to read it)"
+    return ""
 
 
 def decode_text(data: bytes, source: str, error: ErrorFactory = UserInputError) -> str:
@@ -62,22 +72,46 @@ def decode_text(data: bytes, source: str, error: ErrorFactory = UserInputError) 
         _raise(error, f"{source}: not UTF-8 text (byte {exc.start}, line {line}); save the file as UTF-8")
 
 
+_TOML_WHERE = re.compile(r"\s*\((at line (\d+), column (\d+)|at end of document)\)\s*$")
+TOML_SYNTAX = 'TOML is key = value lines, [table] headers, text in "quotes"'
+
+
 def parse_toml(text: str, source: str, error: ErrorFactory = UserInputError) -> dict[str, Any]:
-    """A TOML document as a dict; raises `error` for a syntax error or a document nested too deeply."""
+    """A TOML document as a dict; raises `error` for a syntax error or a document nested too deeply.
+
+    The message names `source`, the line and column (or the end of the file) and what to do, e.g.
+    ``vehicle file v.toml, line 3, column 7: not valid TOML (expected '=' after a key ...); correct that line ...``.
+    """
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        _raise(error, f"{source}: not valid TOML: {exc}")
+        _raise(error, toml_error_message(source, str(exc)))
     except RecursionError:
-        _raise(error, f"{source}: not valid TOML: arrays or tables nested too deeply")
+        _raise(error, f"{source}: not valid TOML: arrays or tables nested too deeply; is it the right file?")
     except ValueError as exc:  # e.g. an integer with more digits than Python converts
-        _raise(error, f"{source}: not valid TOML: {exc}")
+        if "integer string conversion" in str(exc):
+            _raise(error, f"{source}: not valid TOML: an integer with thousands of digits; write a plain number")
+        _raise(error, f"{source}: not valid TOML: {exc}; correct the file ({TOML_SYNTAX})")
+
+
+def toml_error_message(source: str, detail: str) -> str:
+    """The message for tomllib's ``detail`` ("Invalid value (at line 3, column 7)") of the file `source`."""
+    m = _TOML_WHERE.search(detail)
+    what = detail[: m.start()] if m else detail
+    what = what[:1].lower() + what[1:]
+    if m is None:
+        return f"{source}: not valid TOML ({what}); correct the file ({TOML_SYNTAX})"
+    if m.group(2) is None:
+        return f"{source}, at the end of the file: not valid TOML ({what}); the file ends inside a value or a table"
+    return (
+        f"{source}, line {m.group(2)}, column {m.group(3)}: not valid TOML ({what}); correct that line ({TOML_SYNTAX})"
+    )
 
 
 def read_toml(path: str | Path, what: str, error: ErrorFactory = UserInputError) -> dict[str, Any]:
     """Read and parse a TOML file (see read_text and parse_toml)."""
     text = read_text(path, what, error, MAX_TOML_BYTES)
-    return parse_toml(text, str(path), error)
+    return parse_toml(text, f"{what} {path}", error)
 
 
 def _no_constant(name: str) -> Any:

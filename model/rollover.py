@@ -35,6 +35,7 @@ from .continuation import (
     equilibrium_path,
     initial_step,
 )
+from .errors import ModelError
 from .units import DEG
 from .vehicle import Vehicle
 
@@ -43,12 +44,8 @@ DEFAULT_STEP_DEG = 0.5
 MAX_TRAILER_ROLL_DEG = 20.0
 
 
-class SolverError(RuntimeError):
+class SolverError(ModelError, RuntimeError):
     """The equilibrium could not be found where it must exist (the static state); names the cause."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)

@@ -20,18 +20,15 @@ from numpy.typing import NDArray
 
 from . import rollmodel as rm
 from .continuation import arc_weights, equilibrium_path, level_fn, newton_augmented
+from .errors import ModelError
 from .units import DEG
 from .vehicle import Vehicle
 
 Array = NDArray[np.float64]
 
 
-class TiltError(RuntimeError):
+class TiltError(ModelError, RuntimeError):
     """No static equilibrium on the deck at this angle (the vehicle would tip over)."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
+from model.inputs import UserInputError
+
 
 class FaultKind(Enum):
     DEVICE_SILENT = "device_silent"  # target: drive | inclinometer | strip | loadcells; heartbeat and data stop
@@ -56,12 +58,8 @@ def allowed_targets(kind: FaultKind) -> tuple[str, ...]:
     return (_DEFAULT_TARGET[kind],)
 
 
-class FaultConfigError(ValueError):
+class FaultConfigError(UserInputError):
     """A fault description that cannot be used; the message names the entry and the key."""
-
-    def __init__(self, message: str) -> None:
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from drivers.strip_decoder import GROUP_NAMES, StripGeometry
+from model.inputs import UserInputError
 
 logger = logging.getLogger(__name__)
 
@@ -24,12 +25,8 @@ STANDSTILL_MPS = 1e-4  # below this the vehicle is at standstill, m/s
 ARRIVE_TOL_M = 1e-3  # drive_to() stops within this distance of its target, m
 
 
-class LayoutError(ValueError):
+class LayoutError(UserInputError):
     """An impossible axle layout; the message names the axle."""
-
-    def __init__(self, message: str):
-        super().__init__(message)
-        self.user_message = message
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,16 @@
-"""The station's error tree. Every error carries ``user_message``: what is wrong and what to do.
+"""The project's one user-facing error base, and the station's error tree.
+
+``UserFacingError`` is the one test for "show this to the operator, no traceback":
+``isinstance(exc, UserFacingError)``, then ``exc.user_message`` says what is wrong and what to do. The layers
+below the station cannot import it, so each has its own base, registered here as a virtual subclass:
+
+  drivers.errors.DeviceError   every device driver's error (device, user_message)
+  model.errors.ModelError      every model error (model.inputs.UserInputError and its loaders, SolverError,
+                               TiltError); sim's input errors derive from UserInputError
+
+The station's and the console's own errors derive from it (StationError, or UserFacingError beside their builtin
+base, e.g. ``class PinError(ValueError, UserFacingError)``). tests/test_errors.py walks every exception class of
+the project and checks it is one of these or on its short list of internal exceptions.
 
 StationError
   SafetyTrip     a safety guard stopped the deck (carries the trip)
@@ -8,10 +20,32 @@ StationError
 
 from __future__ import annotations
 
+from abc import ABC
 from typing import Any
 
+from drivers.errors import DeviceError
+from model.errors import ModelError
 
-class StationError(Exception):
+
+class UserFacingError(ABC):  # noqa: B024 - a marker base with an attribute contract, no abstract method
+    """An error the operator reads: ``user_message`` (str, non-empty) says what is wrong and what to do.
+
+    Derive from it beside an exception base, or ``UserFacingError.register(Base)`` a base that cannot import
+    the station (drivers, model)."""
+
+    user_message: str
+
+
+UserFacingError.register(DeviceError)
+UserFacingError.register(ModelError)
+
+
+def user_message_of(exc: BaseException) -> str | None:
+    """The operator's message of ``exc`` (None: not a user-facing error, a bug to log with its traceback)."""
+    return exc.user_message if isinstance(exc, UserFacingError) and exc.user_message else None
+
+
+class StationError(Exception, UserFacingError):
     """Base of the station's errors; ``user_message`` is shown to the operator without a traceback."""
 
     def __init__(self, message: str, hint: str = ""):

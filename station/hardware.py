@@ -25,6 +25,7 @@ from drivers.loadcells import ChannelMap, LoadCells
 from drivers.strip_decoder import StripGeometry
 from drivers.switch_strip import SwitchStrip
 from station.config import StationConfig
+from station.errors import UserFacingError
 
 logger = logging.getLogger(__name__)
 # host seconds a data-time watchdog of the simulated deck allows at least: a pseudo-terminal's or a busy
@@ -32,7 +33,7 @@ logger = logging.getLogger(__name__)
 SIM_HOST_FLOOR_S = 0.25
 
 
-class HardwareError(RuntimeError):
+class HardwareError(RuntimeError, UserFacingError):
     """The station cannot reach its devices; ``user_message`` says which and what to do."""
 
     def __init__(self, message: str) -> None:

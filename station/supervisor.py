@@ -19,13 +19,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from station.errors import UserFacingError
+
 PIN_FILE = "supervisor-pin"
 MAX_TRIES = 3  # wrong PINs in a row before the lockout
 LOCKOUT_S = 300.0  # wall seconds the PIN is refused after MAX_TRIES wrong ones
 _SCRYPT = {"n": 2**14, "r": 8, "p": 1}
 
 
-class PinError(ValueError):
+class PinError(ValueError, UserFacingError):
     """The PIN cannot be set or checked; ``user_message`` says why and what to do."""
 
     def __init__(self, message: str):

@@ -29,6 +29,7 @@ from model.vehicle import load_vehicle_toml
 from sim.scenarios import load_scenario
 from station.cli import main
 from station.config import load_station_config
+from station.errors import UserFacingError
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config"
@@ -131,12 +132,12 @@ TOML_ASSIGN = re.compile(r"^(\s*[A-Za-z0-9_.\"-]+\s*=\s*)\S")
 
 
 def expect_no_traceback(load: Callable[[], Any]) -> None:
-    """The loader returns, or raises an error the CLI shows as a message (``user_message``)."""
+    """The loader returns, or raises an error the CLI shows as a message (a UserFacingError's ``user_message``)."""
     try:
         load()
     except Exception as exc:  # noqa: BLE001 - the point: anything without a user message is a traceback
-        msg = getattr(exc, "user_message", None)
-        assert isinstance(msg, str) and msg.strip(), f"traceback: {type(exc).__name__}: {exc!r}"[:2000]
+        assert isinstance(exc, UserFacingError), f"traceback: {type(exc).__name__}: {exc!r}"[:2000]
+        assert isinstance(exc.user_message, str) and exc.user_message.strip(), repr(exc)
 
 
 @pytest.fixture(scope="module")

@@ -24,12 +24,15 @@ from textual.widgets import DataTable, Input, Static
 from textual_plotext import PlotextPlot
 
 from model.verdict import Verdict
+from station.errors import UserFacingError
 
 from .result import plot_fits
 from .widgets import post_call
 
 
-class FilterError(ValueError):
+class FilterError(ValueError, UserFacingError):
+    """A review filter the operator typed that cannot be used; the message says what to type instead."""
+
     def __init__(self, message: str):
         super().__init__(message)
         self.user_message = message

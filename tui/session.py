@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from model.recording import OperatorEntries
 from model.verdict import Verdict
+from station.errors import UserFacingError, user_message_of
 
 if TYPE_CHECKING:
     from station.session import TrainingControls
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-class SessionError(Exception):
+class SessionError(Exception, UserFacingError):
     """The console cannot start: ``user_message`` says what is wrong and what to do."""
 
     def __init__(self, message: str):
@@ -36,13 +37,30 @@ class SessionError(Exception):
 
 
 class AnalysisProcessError(Exception):
-    """The analysis raised in its process: ``user_message`` (when it had one) is what the operator reads."""
+    """The analysis raised in its process. Given a ``user_message`` (the analysis' own, or why it could not run)
+    the error made is an ``AnalysisUserError``, which the operator reads; without one it is a bug of the analysis
+    (not a UserFacingError: the inspection logs it with ``detail``, the worker's traceback)."""
+
+    def __new__(cls, message: str, user_message: str | None = None, detail: str = "") -> AnalysisProcessError:
+        if cls is AnalysisProcessError and user_message is not None:
+            cls = AnalysisUserError
+        return super().__new__(cls, message)
 
     def __init__(self, message: str, user_message: str | None = None, detail: str = ""):
         super().__init__(message)
         if user_message is not None:
             self.user_message = user_message
         self.detail = detail
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return type(self), (str(self), getattr(self, "user_message", None), self.detail)
+
+
+class AnalysisUserError(AnalysisProcessError, UserFacingError):
+    """An AnalysisProcessError with a ``user_message``: what the operator reads (the measurements are kept)."""
+
+    def __init__(self, message: str, user_message: str, detail: str = ""):
+        super().__init__(message, user_message, detail)
 
 
 def _analyse_in_worker(recording: Any, options: Any) -> tuple[str, Any, Any]:
@@ -54,7 +72,7 @@ def _analyse_in_worker(recording: Any, options: Any) -> tuple[str, Any, Any]:
     try:
         return "ok", analyse(recording, options=options), None
     except Exception as exc:  # noqa: BLE001 - sent back to the station, which ends "not assessed"
-        return "error", f"{type(exc).__name__}: {exc}", (getattr(exc, "user_message", None), traceback.format_exc())
+        return "error", f"{type(exc).__name__}: {exc}", (user_message_of(exc), traceback.format_exc())
 
 
 def _warm_up() -> bool:
@@ -114,10 +132,10 @@ class AnalysisProcess:
                 continue
             if status == "ok":
                 return value
-            user_message, detail = extra
-            if user_message is None:
+            message, detail = extra
+            if message is None:
                 log.error("analysis failed in its process: %s\n%s", value, detail)
-            raise AnalysisProcessError(value, user_message, detail)
+            raise AnalysisProcessError(value, message, detail)
         raise AssertionError("unreachable")
 
     def close(self) -> None:
@@ -307,7 +325,7 @@ def build_session(
     try:
         cfg = load_station_config(config_path)
     except ValueError as exc:
-        raise SessionError(getattr(exc, "user_message", str(exc))) from None
+        raise SessionError(user_message_of(exc) or str(exc)) from None
     stack = ExitStack()
     try:
         if analyse is None:
@@ -349,7 +367,7 @@ def build_session(
         )
     except BaseException as exc:
         stack.close()
-        known = hasattr(exc, "user_message") or isinstance(exc, (ValueError, OSError, RuntimeError))
+        known = isinstance(exc, (UserFacingError, ValueError, OSError, RuntimeError))
         if known and not isinstance(exc, SessionError):
-            raise SessionError(getattr(exc, "user_message", None) or f"{type(exc).__name__}: {exc}") from None
+            raise SessionError(user_message_of(exc) or f"{type(exc).__name__}: {exc}") from None
         raise

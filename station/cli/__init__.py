@@ -1,9 +1,9 @@
 """`station` command line: one module per sub-command.
 
 Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
-Errors that carry an operator-facing message (``UserFacingError`` protocol: any exception with a
-``user_message`` attribute, or a ``ValueError`` subclass from our packages) are printed without a
-traceback and give exit status 2.
+Errors that carry an operator-facing message (``isinstance(exc, station.errors.UserFacingError)``: the
+station's, the drivers' and the model's error bases) print their ``user_message`` without a traceback and give
+exit status 2; any other exception is a bug and keeps its traceback.
 
 `station console` is the console's own command (tui.__main__): the installed `station` program
 (tiltdeck.launcher, outside the station package) registers it through ``main(argv, extra)``; the station
@@ -16,6 +16,8 @@ import argparse
 import sys
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
+
+from station.errors import UserFacingError
 
 EXIT_USER_ERROR = 2
 
@@ -30,7 +32,7 @@ class Command(Protocol):
     def run(self, args: argparse.Namespace) -> int: ...
 
 
-class UsageError(ValueError):
+class UsageError(ValueError, UserFacingError):
     """A bad command-line value: the message says what is wrong and what to give instead."""
 
     def __init__(self, message: str):
@@ -85,13 +87,6 @@ def build_parser(extra: Mapping[str, Command] | None = None) -> argparse.Argumen
     return parser
 
 
-def _is_user_error(exc: BaseException) -> bool:
-    if hasattr(exc, "user_message"):
-        return True
-    mod = type(exc).__module__.split(".")[0]
-    return isinstance(exc, (ValueError, OSError)) and mod in {"model", "station", "drivers", "sim", "tui"}
-
-
 def main(argv: Sequence[str] | None = None, extra: Mapping[str, Command] | None = None) -> int:
     """Run one command; ``extra``: commands of other packages (the console), registered by the launcher."""
     parser = build_parser(extra)
@@ -109,8 +104,8 @@ def main(argv: Sequence[str] | None = None, extra: Mapping[str, Command] | None 
         _silence_stdout()
         return 0
     except Exception as exc:  # noqa: BLE001 - the CLI boundary: no tracebacks for bad input
-        if _is_user_error(exc):
-            msg = getattr(exc, "user_message", None) or str(exc)
+        if isinstance(exc, UserFacingError):
+            msg = exc.user_message or str(exc)
             print(f"station {args.command}: error: {msg}", file=sys.stderr)
             return EXIT_USER_ERROR
         raise

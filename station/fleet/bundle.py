@@ -26,6 +26,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from station.errors import UserFacingError
 from station.log import seal as sealing
 from station.log import signing
 from station.log.models import Seal
@@ -116,7 +117,7 @@ def build_bundle(session: Session, seal: Seal, station_id: str) -> RecordBundle:
     )
 
 
-class BundleError(ValueError):
+class BundleError(ValueError, UserFacingError):
     """A payload that is not a record bundle at all (not JSON, wrong shape)."""
 
     def __init__(self, message: str):

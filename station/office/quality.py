@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from station.calibration import calibration_status
+from station.errors import UserFacingError
 
 # --- thresholds of a flag, with their reasoning ---------------------------------------------------
 # One vehicle, one load: a trip between two stations of a highway network takes hours; a new load needs a depot.
@@ -62,7 +63,7 @@ TILTED_GROUPS = ("tractor_rear", "trailer")
 DEG = math.pi / 180.0
 
 
-class QualityError(ValueError):
+class QualityError(ValueError, UserFacingError):
     """A payload or office database the quality report cannot use; the message says what is wrong."""
 
     def __init__(self, message: str):
