@@ -4,7 +4,8 @@ Environment: ``BENCH_VT_SCENARIOS`` (comma list, default ``test1``; ``all`` = ev
 ``BENCH_VT_REPEAT`` (runs per scenario, default 1), ``BENCH_VT_BURNERS`` (CPU-burning processes beside the
 runs, default 0; the acceptance soak uses 2). Prints per run: wall s, data s, achieved speed, verdict (and
 whether it is the scenario's expected one), safety trips and device faults in the log, and a hash of the whole
-recording (same scenario and seed: is it the same recording?); then a summary per scenario.
+recording (same scenario and seed: is it the same recording?), and every warning of the simulated clock (a
+lapsed hold, a thread given up: where a run could depend on the host); then a summary per scenario.
 """
 
 from __future__ import annotations
@@ -38,9 +39,26 @@ def _recording_hash(rec: Any) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
+class _ClockWarnings(logging.Handler):
+    """The simulated clock's warnings (a hold that lapsed, a thread or consumer no longer waited for): each one
+    is a moment the run's outcome could depend on the host."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.texts: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.texts.append(record.getMessage())
+
+
 def one_run(scenario: str) -> dict[str, Any]:
     from station.cli.inspect import SimSession
     from station.config import load_station_config
+
+    clock_log = logging.getLogger("sim.clock")
+    warned = _ClockWarnings()
+    clock_log.setLevel(logging.WARNING)
+    clock_log.addHandler(warned)
 
     cfg = load_station_config(ROOT / "config" / "station.toml")
     with TemporaryDirectory() as tmp:
@@ -61,6 +79,7 @@ def one_run(scenario: str) -> dict[str, Any]:
             rec_hash = _recording_hash(ses.inspection.recording())
             expected = str(getattr(ses.scenario, "expected_verdict", None) or "")
         wall = time.monotonic() - t0
+    clock_log.removeHandler(warned)
     return {
         "scenario": scenario,
         "wall_s": wall,
@@ -70,6 +89,7 @@ def one_run(scenario: str) -> dict[str, Any]:
         "faults": faults,
         "hash": rec_hash,
         "expected": expected,
+        "clock_warnings": warned.texts,
     }
 
 
@@ -100,6 +120,8 @@ def main() -> None:
                     f"{r['hash']:>12}  {r['verdict']}{ok}",
                     flush=True,
                 )
+                for text in r["clock_warnings"]:
+                    print(f"    clock: {text}", flush=True)
         print(f"\n{'scenario':<16} {'runs':>4} {'hashes':>6} {'unexpected':>10} {'faults':>6} {'wall s median':>13}")
         for name, rs in runs.items():
             walls = sorted(r["wall_s"] for r in rs)

@@ -347,6 +347,10 @@ class LoadCells:
             try:
                 n = self.port.in_waiting
                 data = self.port.read(n if n > 0 else 1)
+                if n <= 0 and data:  # woke on a frame's first byte: take the rest of it too (one decode)
+                    n = self.port.in_waiting
+                    if n > 0:
+                        data += self.port.read(n)
             except Exception as exc:  # a dead port must not kill the thread silently
                 self.counters.read_errors += 1
                 level = logging.WARNING if self.counters.read_errors == 1 else logging.DEBUG
