@@ -3,7 +3,9 @@
 
 Guards and actions are names looked up on a context object (station.inspection.Inspection implements them):
 ``guard_<name>() -> str | None`` (None: allowed; else the reason, in plain words) and
-``action_<name>(cause: str) -> None``. Every transition is logged with its cause and kept in ``history``.
+``action_<name>(cause: str) -> None``. An event that carries the operator's input fires with it as its payload
+(``fire(event, cause, payload)``), and its action gets it: ``action_<name>(cause, payload)``. Every transition is
+logged with its cause and kept in ``history``.
 """
 
 from __future__ import annotations
@@ -225,8 +227,9 @@ class Sequencer:
                 reasons.append(r)
             return "; ".join(dict.fromkeys(reasons))
 
-    def fire(self, event: Event, cause: str) -> State:
-        """Take the first transition for ``event`` whose guard passes; SequenceError if none does."""
+    def fire(self, event: Event, cause: str, payload: object = None) -> State:
+        """Take the first transition for ``event`` whose guard passes; SequenceError if none does. ``payload``
+        (not None): the event's input, passed to the transition's action after ``cause``."""
         with self._lock:
             cands = self.candidates(event)
             if not cands:
@@ -239,7 +242,11 @@ class Sequencer:
                     continue
                 source = self._state
                 if t.action:
-                    getattr(self.context, f"action_{t.action}")(cause)
+                    act = getattr(self.context, f"action_{t.action}")
+                    if payload is None:
+                        act(cause)
+                    else:
+                        act(cause, payload)
                 self._state = t.target
                 rec = TransitionRecord(self.clock(), source, event, t.target, cause)
                 self.history.append(rec)

@@ -1216,13 +1216,13 @@ class LogRepository:
         return TiltSamples.from_rows(rows) if rows else None
 
 
-
 def used_tilt_window(attempts: Sequence[Mapping[str, Any]] | None) -> tuple[float, float] | None:
     """(t_start_s, t_end_s) of the tilt attempt marked used, or None when none is."""
     for a in attempts or ():
         if a.get("used"):
             return float(a["t_start_s"]), float(a["t_end_s"])
     return None
+
 
 def next_print_number(prior: Sequence[Print]) -> int:
     """0 for the first successful print (the original), then 1, 2 ...: REPRINT n (failed attempts do not count)."""
