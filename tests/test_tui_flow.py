@@ -11,6 +11,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from model.recording import OperatorEntries
 from model.units import DEG
 from station.inspection import EntriesRejected
@@ -334,10 +336,30 @@ async def test_training_shows_the_data_sheet_active_faults_and_the_debrief(tmp_p
         app.refresh_view()
         await settle(pilot, lambda: "true 0.380" in text_of(app, "#training-compare"))
         sheet = text_of(app, "#training-sheet")
-        assert "tractor 295/75R22.5 neway-air 9072kg" in sheet and "front capacity 5443 kg" in sheet
+        assert "tractor 295/75R22.5 rated 9072 kg" in sheet and "front   295/75R22.5 capacity 5443 kg" in sheet
+        assert "neway-air, spacing typical" in sheet and "4-spring, spacing typical" in sheet
         assert text_of(app, "#training-active") == "active faults: drive_fault@drive"
         debrief = text_of(app, "#training-compare")
         assert "threshold g: trainee 0.331, true 0.380" in debrief and "trailer CG m: model -, true 1.95" in debrief
         assert "verdict: trainee PASS, expected PASS" in debrief
         await pilot.press("o")
         await settle(pilot, lambda: isinstance(app.screen, ScenarioScreen))
+
+
+@pytest.mark.parametrize("name", ["test1", "tanker", "lifts_below_max"])
+def test_the_training_data_sheet_holds_every_entry_whole_in_its_column_at_80_columns(name: str) -> None:
+    """The trainee copies the sheet: a value cut at the column's edge (the trailer's spring spacing, a rating)
+    is a wrong entry (found in tmux at 80x24)."""
+    from sim.scenarios import load_scenario
+    from tui.training import SHEET_WIDTH, data_sheet
+
+    sc = load_scenario(name)
+    sheet = data_sheet(sc)
+    assert all(len(line) <= SHEET_WIDTH for line in sheet.splitlines())
+    e = sc.entries
+    for value in [*e.tyres.values(), *e.suspensions.values()]:
+        assert value in sheet
+    for m in e.spring_spacing_m.values():
+        assert f"spacing {m:g} m" in sheet
+    for kg in [*e.axle_rating_kg.values(), e.front_axle_capacity_kg]:
+        assert f"{kg:.0f} kg" in sheet

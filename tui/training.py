@@ -7,6 +7,7 @@ loads, tracks, CG height and threshold against the scenario's truth. Loads in kg
 from __future__ import annotations
 
 import math
+import textwrap
 import threading
 from collections.abc import Mapping
 from typing import Any
@@ -37,23 +38,27 @@ FAULTS: tuple[tuple[str, str], ...] = (
 SHORT = {"front": "front", "tractor_rear": "tractor", "trailer": "trailer"}
 
 
-def data_sheet(scenario: Any) -> str:
-    """The scenario vehicle's data sheet: what the trainee reads off the vehicle and enters."""
+SHEET_WIDTH = 38  # characters beside the fault list at 80 columns
+
+
+def data_sheet(scenario: Any, width: int = SHEET_WIDTH) -> str:
+    """The scenario vehicle's data sheet: what the trainee reads off the vehicle and enters, every value whole
+    (a line longer than ``width`` wraps, indented; the scenario's title is the screen's title)."""
     if scenario is None:
         return "no vehicle (empty deck): o chooses a scenario"
     e = scenario.entries
-    lines = [f"{scenario.name}: {scenario.title}"[:38], "data sheet (enter these):"]
+    lines = ["data sheet (enter these):"]
     for g in ("front", "tractor_rear", "trailer"):
-        tyre = e.tyres.get(g, "-")
-        susp = e.suspensions.get(g, "")
-        rating = e.axle_rating_kg.get(g)
-        extra = f" {susp}" + (f" {rating:.0f}kg" if rating else "") if susp else ""
-        lines.append(f" {SHORT[g]:8s}{tyre}{extra}"[:38])
-    sp = ", ".join(f"{SHORT[g]} {v:g}" for g, v in e.spring_spacing_m.items())
-    lines.append(f" spacing m: {sp or 'typical'}"[:38])
-    cap = e.front_axle_capacity_kg
-    lines.append(f" front capacity {cap:.0f} kg" if cap else " front capacity -")
-    return "\n".join(lines)
+        rating = e.front_axle_capacity_kg if g == "front" else e.axle_rating_kg.get(g)
+        label = "capacity" if g == "front" else "rated"
+        kg = f" {label} {rating:.0f} kg" if rating else ""
+        lines.append(f" {SHORT[g]:8s}{e.tyres.get(g, '-')}{kg}")
+        susp, spacing = e.suspensions.get(g, ""), e.spring_spacing_m.get(g)
+        if susp or spacing:
+            lines.append(f"   {susp or '-'}, spacing {'typical' if spacing is None else f'{spacing:g} m'}")
+    return "\n".join(
+        wrapped for line in lines for wrapped in textwrap.wrap(line, width, subsequent_indent="     ") or [""]
+    )
 
 
 def active_faults(session: Any) -> str:

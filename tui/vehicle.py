@@ -214,6 +214,9 @@ def check_entries(
     return entries, errors, notes
 
 
+STATUS_WIDTH = 80  # the console's narrowest terminal
+
+
 class VehicleScreen(Screen[None]):
     """Identification (start an inspection) and the operator entries (submit them). ctrl+s does whichever
     the inspection's step needs."""
@@ -252,10 +255,14 @@ class VehicleScreen(Screen[None]):
                 yield from self._row(spec)
         yield Static("", id="vehicle-message", classes="reasons")
 
-    def _row(self, spec: FieldSpec) -> ComposeResult:
-        why = spec.why
+    def _why_text(self, spec: FieldSpec) -> str:
+        """The note beside a field when it has no error (the class's: each class's limit)."""
         if spec.id == "vehicle_class":
-            why = "limit: " + ", ".join(f"{k} {v[0]:.2f} g" for k, v in self.vehicle_classes.items())
+            return "limit: " + ", ".join(f"{k} {v[0]:.2f} g" for k, v in self.vehicle_classes.items())
+        return spec.why
+
+    def _row(self, spec: FieldSpec) -> ComposeResult:
+        why = self._why_text(spec)
         with Horizontal(classes="field-row"):
             yield Label(spec.label, classes="field-label")
             if spec.id.startswith("susp_"):
@@ -298,14 +305,16 @@ class VehicleScreen(Screen[None]):
                     why = self.query_one(f"#{fid}-why", Static)
                     if locked:
                         why.update("locked: inspection started")
-                    elif fid != "vehicle_class":
-                        why.update(next(f.why for f in IDENTITY_FIELDS if f.id == fid))
+                    else:
+                        why.update(self._why_text(next(f for f in IDENTITY_FIELDS if f.id == fid)))
         vid = f"vehicle {view.vehicle_id}: " if view.vehicle_id and locked else ""
         todo = "ctrl+s submits the entries" if view.state == "entries" else "ctrl+s starts the inspection"
         if locked and view.state != "entries":
             todo = "entries after the last group"
         for status in self.query("#vehicle-status").results(Static):
-            status.update(f"Vehicle  {vid}{view.step}: {todo}  (Esc leaves a field, F1 help)"[:80])
+            line = f"Vehicle  {vid}{view.step}: {todo}"
+            hint = "  (Esc leaves a field, F1 help)"  # only where it fits whole: the step comes first
+            status.update(line + hint if len(line + hint) <= STATUS_WIDTH else line)
 
     def clear_form(self, keep: bool = False) -> None:
         """A new inspection starts blank; ``keep``: the same vehicle again (entries copied on purpose)."""
@@ -346,8 +355,8 @@ class VehicleScreen(Screen[None]):
                 why.remove_class("error")
                 if fid in notes:
                     why.update(notes[fid])
-                elif fid != "vehicle_class":
-                    why.update(spec.why)
+                else:
+                    why.update(self._why_text(spec))
         first = next((fid for fid in specs if fid in errors), None)
         if first is not None:
             self.query_one(f"#{first}").focus()
@@ -366,8 +375,8 @@ class VehicleScreen(Screen[None]):
             if w.has_class("error"):
                 w.remove_class("error")
                 spec = next((f for f in (*IDENTITY_FIELDS, *entry_fields()) if f.id == fid), None)
-                if spec is not None and fid != "vehicle_class":
-                    w.update(spec.why)
+                if spec is not None:
+                    w.update(self._why_text(spec))
         if not fid.startswith("tyre_"):
             return
         why = self.query_one(f"#{fid}-why", Static)
