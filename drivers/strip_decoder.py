@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from .errors import DeviceError
@@ -29,6 +29,14 @@ DEFAULT_CONTACT_LENGTH_M = 0.22  # tyre contact-patch length (~0.20 m) plus the 
 DEFAULT_GROUP_GAP_M = 1.8  # axles closer than this belong to one group
 DEFAULT_MAX_DUAL_SPACING_M = 0.6  # two tyres on one side further apart than this are not a dual pair
 DEFAULT_MIN_TYRE_WIDTH_M = 0.10  # a run narrower than this is not a tyre (a stuck switch, a stone, a heel)
+# Along the travel the strip is one line of switches: distances come from times and the speed, and the speed from
+# the contact duration over the contact length (patch + strip width), which varies with the tyre and its load:
+# 0.19-0.26 m for truck tyres, so +/-15% (95%) on every distance unless the contact length is known.
+DEFAULT_CONTACT_LENGTH_PREC_REL = 0.15
+DEFAULT_SCAN_PERIOD_S = 0.001  # the strip's scan period (EDS 0x2010 default 1 ms): the time resolution, s
+# two consecutive axles whose speeds (from their contact durations) differ by more than this did not cross at a
+# steady speed: the distance between them is not measured
+DEFAULT_STEADY_SPEED_REL = 0.10
 _HINT = "drive the vehicle over the strip again, slowly and steadily, along the middle of the deck"
 
 
@@ -242,6 +250,11 @@ class DecodedAxle:
     right: tuple[Tyre, ...]  # outer first
     speed_mps: float  # speed used for its spacing, m/s
     spacing_to_previous_m: float | None = None  # within its group; None for a group's first axle
+    # distance behind the vehicle's first axle and its 95% half-width (m), both None where it is not measured (a
+    # stop or a change of speed between this axle and the first crossing the strip): ``position_note`` says why
+    behind_front_m: float | None = None
+    behind_front_precision_m: float | None = None
+    position_note: str = ""
 
     @property
     def tyres_per_side(self) -> int:
@@ -294,6 +307,8 @@ class DecodedAxle:
             "tyres_per_side": self.tyres_per_side,
             "inner_half_track_m": self.inner_half_track_m,
             "spacing_to_previous_m": self.spacing_to_previous_m,
+            "behind_front_m": self.behind_front_m,
+            "behind_front_precision_m": self.behind_front_precision_m,
         }
 
 
@@ -405,6 +420,79 @@ def decode_axles(
     return out
 
 
+@dataclass(frozen=True)
+class AxlePosition:
+    """An axle's distance behind the first axle (m) and its 95% half-width (m); None and a reason when the
+    crossings between them were not steady."""
+
+    behind_front_m: float | None
+    precision_m: float | None
+    note: str = ""
+
+
+def _mid_s(a: DecodedAxle) -> float:
+    """Time the axle's centre was over the strip, s (its tyres' mean arrival plus half the contact)."""
+    return a.t_on_s + a.duration_s / 2
+
+
+def axle_positions(
+    axles: Sequence[DecodedAxle],
+    *,
+    stops_s: Sequence[tuple[float, float]] = (),
+    contact_length_prec_rel: float = DEFAULT_CONTACT_LENGTH_PREC_REL,
+    scan_period_s: float = DEFAULT_SCAN_PERIOD_S,
+    steady_speed_rel: float = DEFAULT_STEADY_SPEED_REL,
+    speed_given: bool = False,
+) -> list[AxlePosition]:
+    """Each axle's distance behind the first (m), from the times its centre crossed the strip and the speed:
+    between two consecutive axles the mean of their speeds times the time between them (exact for a steady
+    acceleration). 95% half-width from the contact length (``contact_length_prec_rel`` of every distance, one
+    error for all), the contact durations' and crossing times' resolution (``scan_period_s``), and the speed
+    change between the two axles (half of it, over their time apart). A step is not measured, and neither is any
+    axle after it, when the two axles' speeds differ by more than ``steady_speed_rel`` (the vehicle braked or
+    stopped on the strip) or the vehicle stood still between them (``stops_s``: intervals of device time, s, at
+    rest, as the station saw on its pads). With ``speed_given`` (a measured speed) the speed is taken as exact.
+    Axles whose contact lengths differ (a light steer axle's patch against a laden drive axle's) look like a change of
+    speed: such a vehicle's distances are refused rather than guessed."""
+    out: list[AxlePosition] = []
+    pos, var_abs, broken = 0.0, 0.0, ""
+    dur_rel = 0.0
+    for k, a in enumerate(axles):
+        if k == 0:
+            out.append(AxlePosition(0.0, 0.0))
+            continue
+        prev = axles[k - 1]
+        t0, t1 = _mid_s(prev), _mid_s(a)
+        if not broken:
+            v0, v1 = prev.speed_mps, a.speed_mps
+            vm = (v0 + v1) / 2
+            if any(s < t1 and e > t0 for s, e in stops_s):
+                broken = (
+                    f"the vehicle stood still between the axles crossing the strip at t = {t0:.2f} s and "
+                    f"{t1:.2f} s: the distance between them is not measured"
+                )
+            elif abs(v1 - v0) > steady_speed_rel * vm:
+                broken = (
+                    f"the speed changed from {v0:.2f} to {v1:.2f} m/s between the axles crossing the strip at "
+                    f"t = {t0:.2f} s and {t1:.2f} s (braking, or a stop on the strip): the distance between them "
+                    "is not measured"
+                )
+            else:
+                dt = t1 - t0
+                pos += vm * dt
+                # crossing times to one scan each; the speed change bounds how far the mean speed is off
+                var_abs += (math.sqrt(2) * vm * scan_period_s) ** 2 + (abs(v1 - v0) / 2 * dt) ** 2
+                if not speed_given:
+                    dur = min(prev.duration_s, a.duration_s)
+                    dur_rel = max(dur_rel, scan_period_s / dur if dur > 0 else math.inf)
+        if broken:
+            out.append(AxlePosition(None, None, broken))
+            continue
+        scale_rel = 0.0 if speed_given else math.hypot(contact_length_prec_rel, dur_rel)
+        out.append(AxlePosition(pos, math.sqrt(var_abs + (pos * scale_rel) ** 2)))
+    return out
+
+
 def decode_groups(
     contacts: Sequence[Contact],
     geometry: StripGeometry | None = None,
@@ -413,10 +501,15 @@ def decode_groups(
     contact_length_m: float = DEFAULT_CONTACT_LENGTH_M,
     max_dual_spacing_m: float = DEFAULT_MAX_DUAL_SPACING_M,
     group_gap_m: float = DEFAULT_GROUP_GAP_M,
+    stops_s: Sequence[tuple[float, float]] = (),
+    contact_length_prec_rel: float = DEFAULT_CONTACT_LENGTH_PREC_REL,
+    scan_period_s: float = DEFAULT_SCAN_PERIOD_S,
 ) -> list[DecodedGroup]:
     """Axles grouped by longitudinal spacing (< ``group_gap_m`` within a group), named in order of arrival
     front, tractor_rear, trailer. A stop between two axles lengthens their apparent spacing: pass the
-    measured ``speed_mps`` if the vehicle does not cross the strip steadily."""
+    measured ``speed_mps`` if the vehicle does not cross the strip steadily. Each axle carries its distance
+    behind the first axle with its precision (``axle_positions``; ``stops_s``: device-time intervals, s, in which
+    the vehicle was seen at rest), or None and the reason where the crossings were not steady."""
     axles = decode_axles(
         contacts,
         geometry,
@@ -424,6 +517,17 @@ def decode_groups(
         contact_length_m=contact_length_m,
         max_dual_spacing_m=max_dual_spacing_m,
     )
+    positions = axle_positions(
+        axles,
+        stops_s=stops_s,
+        contact_length_prec_rel=contact_length_prec_rel,
+        scan_period_s=scan_period_s,
+        speed_given=speed_mps is not None,
+    )
+    axles = [
+        replace(a, behind_front_m=p.behind_front_m, behind_front_precision_m=p.precision_m, position_note=p.note)
+        for a, p in zip(axles, positions, strict=True)
+    ]
     groups: list[list[DecodedAxle]] = []
     for k, a in enumerate(axles):
         if k == 0:
@@ -434,7 +538,7 @@ def decode_groups(
         v = speed_mps if speed_mps is not None else max(prev.speed_mps, a.speed_mps)
         spacing = v * (a.t_on_s - prev.t_on_s)
         if spacing < group_gap_m:
-            groups[-1].append(DecodedAxle(a.t_on_s, a.duration_s, a.left, a.right, v, spacing))
+            groups[-1].append(replace(a, speed_mps=v, spacing_to_previous_m=spacing))
         else:
             groups.append([a])
     if len(groups) > len(GROUP_NAMES):

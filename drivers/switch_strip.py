@@ -372,10 +372,17 @@ class SwitchStrip(CanopenDevice):
             self._all_contacts.clear()
 
     def decode(
-        self, *, speed_mps: float | None = None, contact_length_m: float = DEFAULT_CONTACT_LENGTH_M
+        self,
+        *,
+        speed_mps: float | None = None,
+        contact_length_m: float = DEFAULT_CONTACT_LENGTH_M,
+        stops_s: tuple[tuple[float, float], ...] = (),
     ) -> list[DecodedGroup]:
-        """Axle groups from the contacts so far; raises DecodeError with what to do."""
-        return decode_groups(self.contacts, self.geometry, speed_mps=speed_mps, contact_length_m=contact_length_m)
+        """Axle groups from the contacts so far (``stops_s``: device-time intervals at rest, s); raises
+        DecodeError with what to do."""
+        return decode_groups(
+            self.contacts, self.geometry, speed_mps=speed_mps, contact_length_m=contact_length_m, stops_s=stops_s
+        )
 
     def health(self) -> DeviceHealth:
         h = super().health()

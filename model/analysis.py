@@ -42,7 +42,8 @@ MIN_PLAUSIBLE_THRESHOLD_G = 0.02
 THRESHOLD_RANGE_G = (0.1, 1.0)  # a class limit, as station/config.py allows it
 MAX_PAD_TARE_N = 1.0e6
 _AXLE_OF = {"front": 0, "tractor_rear": 1, "trailer": 2}
-SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1", "fifth_wheel_rear_share"})
+# the fifth-wheel share and the wheelbase behind it are not Vehicle fields: their precision is in WS3's
+SKIP_UNCERTAIN = frozenset({"NA2", "NA3", "ZS3", "LASH5", "A1", "fifth_wheel_rear_share", "tractor_wheelbase"})
 
 
 @dataclass(frozen=True)
@@ -489,10 +490,13 @@ def _tilt_top(rec: Recording, cgs: Mapping[str, CgAnalysis]) -> float:
     return min(tops) if tops else math.inf
 
 
-def _fit_thetas(cgs: Mapping[str, CgAnalysis]) -> Array:
+def _fit_thetas(cgs: Mapping[str, CgAnalysis], top_rad: float = math.inf) -> Array:
+    """The deck angles (rad) the model's slopes are fitted over: the measured slopes' fit range, ending where the
+    tilt ended (``top_rad``). A line fitted to a curved response depends on its range: the model's over 0.5-6 deg
+    against the measured over 0.5-3 deg made a quick tilt's ZS3 0.6% low on Test #2 (its fifth-wheel lash)."""
     lo = max(c.options.fit_min_rad for c in cgs.values())
-    hi = min(c.options.fit_max_rad for c in cgs.values())
-    return np.linspace(lo, hi, 8)
+    hi = min(min(c.options.fit_max_rad for c in cgs.values()), top_rad)
+    return np.linspace(lo, hi if hi > lo else lo + 1e-3, 8)
 
 
 @dataclass(frozen=True)
@@ -909,8 +913,9 @@ def analyse(
         )
     except (EstimationError, VehicleError) as exc:
         return not_assessed(f"the vehicle description is incomplete: {exc}", vclass, limit, notes=tuple(notes))
+    notes += [n for n in est.notes if n not in notes]  # what the estimate assumed (e.g. the typical wheelbase)
     v_rigid = est.vehicle
-    thetas = _fit_thetas(cgs)
+    thetas = _fit_thetas(cgs, _tilt_top(recording, cgs))
     slopes = {k: measured_slope(c) for k, c in cgs.items()}
     measured = {k: (m.value, m.se) for k, m in slopes.items()}
     for gname, m in slopes.items():

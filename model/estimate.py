@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from .entry_ranges import SPRING_SPACING_M
+from .entry_ranges import SPRING_SPACING_M, TRACTOR_WHEELBASE_M
 from .inputs import UserInputError
 from .precision import Precision, load_precisions
 from .recording import GroupRecord, OperatorEntries, entries_from_mapping
@@ -144,18 +144,59 @@ WHEELBASE_TAPED_PREC_M = 0.05
 KNOWN_VALUE_PRECISION_REL = 0.02  # a value a supervisor enters from a data sheet or a measurement, unless stated
 
 
-def _fifth_wheel_rear_share(entries: OperatorEntries, b: _Builder) -> float:
+def measured_wheelbase(front: GroupRecord, rear: GroupRecord) -> tuple[float, float] | None:
+    """Tractor wheelbase (front group's centre to the rear group's centre, m) and its 95% half-width (m) as the
+    switch strip measured it (``AxleGeometry.behind_front_m``), or None where any axle's position is not measured
+    (the vehicle stopped or changed speed between the crossings, or a recording made before it was kept)."""
+    axles = (*front.axles, *rear.axles)
+    if any(a.behind_front_m is None or a.behind_front_precision_m is None for a in axles):
+        return None
+    pos = [float(a.behind_front_m) for a in axles]  # type: ignore[arg-type]
+    prec = [float(a.behind_front_precision_m) for a in axles]  # type: ignore[arg-type]
+    nf = len(front.axles)
+    L = _mean(pos[nf:]) - _mean(pos[:nf])
+    # the positions share the speed's (contact length's) error: their precisions add, not in quadrature
+    return L, _mean(prec[nf:]) + _mean(prec[:nf])
+
+
+def _wheelbase(entries: OperatorEntries, measured: tuple[float, float] | None, b: _Builder) -> tuple[float, float]:
+    """Tractor wheelbase (m) and its 95% half-width (m): entered (taped), else measured by the strip, else typical
+    (with a note). Puts it as parameter ``tractor_wheelbase`` (its precision goes into WS3 through the
+    fifth-wheel share)."""
+    if entries.tractor_wheelbase_m is not None:
+        L, prec, src, rule = entries.tractor_wheelbase_m, WHEELBASE_TAPED_PREC_M, "operator", "entered (taped)"
+    elif measured is not None and TRACTOR_WHEELBASE_M.lo <= measured[0] <= TRACTOR_WHEELBASE_M.hi:
+        L, prec = measured
+        src, rule = "measured", f"switch strip crossings (and the pads across a stop), +/-{prec:.2f} m"
+    else:
+        why = (
+            "the vehicle stopped or changed speed between the front and drive axles crossing the strip and the"
+            " pads could not place them, or the recording does not hold the axles' positions"
+            if measured is None
+            else f"the strip's {measured[0]:.2f} m is outside {TRACTOR_WHEELBASE_M.text}"
+        )
+        L, prec, src = WHEELBASE_TYPICAL_M, WHEELBASE_PREC_M, "default"
+        rule = f"typical {L:.1f} +/- {prec:.1f} m"
+        b.notes.append(
+            f"tractor wheelbase not measured ({why}): the typical {L:.1f} +/- {prec:.1f} m splits the fifth-wheel "
+            "load; enter it (tractor_wheelbase_m, front axle to the drive group's centre) to narrow the interval"
+        )
+    b.put("tractor_wheelbase", float(L), "m", src, "3.3", rule, precision_rel=prec / L)
+    return float(L), float(prec)
+
+
+def _fifth_wheel_rear_share(
+    entries: OperatorEntries, b: _Builder, measured_wheelbase_m: tuple[float, float] | None = None
+) -> float:
     """Share of the fifth-wheel load the tractor rear group carries (statics of the tractor frame: the rest goes
     forward to the front axle, WFR = W5 e / L), from the kingpin's offset e ahead of the rear group's centre and the
-    wheelbase L (entered, or typical). Puts it, with its relative precision, as parameter
-    ``fifth_wheel_rear_share``."""
+    wheelbase L (entered, else measured by the strip with its precision, else typical). Puts it, with its relative
+    precision, as parameter ``fifth_wheel_rear_share``."""
     e = entries.fifth_wheel_ahead_m
     e_prec = FIFTH_WHEEL_AHEAD_TAPED_PREC_M if e is not None else FIFTH_WHEEL_AHEAD_PREC_M
-    L = entries.tractor_wheelbase_m
-    L_prec = WHEELBASE_TAPED_PREC_M if L is not None else WHEELBASE_PREC_M
+    L, L_prec = _wheelbase(entries, measured_wheelbase_m, b)
     e_src = "operator" if e is not None else "default"
     e = FIFTH_WHEEL_AHEAD_TYPICAL_M if e is None else e
-    L = WHEELBASE_TYPICAL_M if L is None else L
     if not 0 <= e < 0.5 * L:
         raise EstimationError(
             f"the fifth wheel {e:.2f} m ahead of the rear group's centre on a {L:.2f} m wheelbase is not a"
@@ -289,7 +330,7 @@ def estimate_vehicle(
     if size not in TRACTOR_REAR_SPRUNG_KG:
         raise EstimationError(f"tractor size must be 'small' or 'large', got {size!r}", "WS2")
     v["WS2"] = b.put("WS2", TRACTOR_REAR_SPRUNG_KG[size], "kg", "default", "3.3", f"constant for a {size} tractor")
-    rear_share = _fifth_wheel_rear_share(entries, b)
+    rear_share = _fifth_wheel_rear_share(entries, b, measured_wheelbase(gs["front"], gs["tractor_rear"]))
     w5 = (v["WAXL2"] - v["WU2"] - v["WS2"]) / rear_share
     if w5 <= 0:
         raise EstimationError(

@@ -45,6 +45,10 @@ class AxleGeometry:
     tyres_per_side: int  # 1 or 2
     inner_half_track_m: float  # half distance between inner tyre centres (the model's T)
     spacing_to_previous_m: float | None = None  # longitudinal distance to the axle before, if known
+    # distance behind the vehicle's first axle as the strip measured it, and its 95% half-width (None: not measured,
+    # e.g. the vehicle stopped between the crossings); the estimate takes the tractor wheelbase from it
+    behind_front_m: float | None = None
+    behind_front_precision_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -185,6 +189,13 @@ def _num(
     if positive and not v > 0:
         raise RecordingError(f"{where}: must be positive, got {v!r}")
     return v
+
+
+def _opt_m(x: Any, where: str) -> float | None:
+    """An optional longitudinal distance, m (None stays None)."""
+    if x is None:
+        return None
+    return _num(x, where, lo=AXLE_SPACING_RANGE_M[0], hi=AXLE_SPACING_RANGE_M[1], unit="m")
 
 
 def _mapping(x: Any, where: str) -> Mapping[str, Any]:
@@ -519,6 +530,10 @@ def recording_from_dict(d: Mapping[str, Any], source: str = "recording") -> Reco
                         lo=AXLE_SPACING_RANGE_M[0],
                         hi=AXLE_SPACING_RANGE_M[1],
                         unit="m",
+                    ),
+                    behind_front_m=_opt_m(a.get("behind_front_m"), f"{aw}.behind_front_m"),
+                    behind_front_precision_m=_opt_m(
+                        a.get("behind_front_precision_m"), f"{aw}.behind_front_precision_m"
                     ),
                 )
             )

@@ -103,7 +103,7 @@ class HardwareDeckPort:
         self._jack_angle = math.nan
         self._direction = 0  # +1 raising, -1 lowering, 0 still: for the limit-switch stops
         self._groups: tuple[tuple[str, tuple[AxleGeometry, ...]], ...] = ()
-        self._axles_from = -1
+        self._axles_from: tuple[int, int] = (-1, -1)  # (contacts, rest intervals) of the cached decode
         # the vehicle at rest on the pads (the indicator's motion flag off, a load on them): host-time intervals
         # [start, end, sum of totals, samples], so the strip decoder does not take a distance across a stop for one
         # travelled at the crossing speed
@@ -450,7 +450,7 @@ class HardwareDeckPort:
         off = self._strip_offset_s
         if off is None:
             return ()
-        return tuple((r[0] + off, r[1] + off) for r in self._rest_host)
+        return tuple((r[0] + off, r[1] + off) for r in list(self._rest_host))
 
     def _positions_from_pads(self, groups: list[Any]) -> list[Any]:
         """The drive group's axles with their distance behind the front axle from the pads (the front group alone
@@ -458,7 +458,7 @@ class HardwareDeckPort:
         geo, off = self._pad_geometry, self._strip_offset_s
         if geo is None or off is None or len(groups) < 2 or groups[1].name != "tractor_rear":
             return groups
-        samples = list(self._pad_samples)
+        samples, rests = list(self._pad_samples), list(self._rest_host)
         # the front group's own spread: the pads see its centre, its first axle is half its length ahead
         first = groups[0].axles
         spread = (first[-1].behind_front_m or 0.0) / 2 if len(first) > 1 else 0.0
@@ -468,7 +468,7 @@ class HardwareDeckPort:
             t_host = a.t_on_s + a.duration_s / 2 - off
             # the front group's load alone: the weighing nearest the crossing (it may stop before or after it);
             # a weighing of anything else does not match the pads' total at the crossing, and places nothing
-            near = min(self._rest_host, key=lambda r: min(abs(r[0] - t_host), abs(r[1] - t_host)), default=None)
+            near = min(rests, key=lambda r: min(abs(r[0] - t_host), abs(r[1] - t_host)), default=None)
             got = None
             if near is not None:
                 got = front_position_at(samples, t_host, geo, near[2] / near[3], a.speed_mps, measured)
@@ -487,7 +487,7 @@ class HardwareDeckPort:
         """Axle groups decoded from the strip's contacts (cached until a new contact arrives). Each axle carries
         its distance behind the first axle (the tractor wheelbase's source) unless the vehicle stood still or
         changed speed between their crossings (logged)."""
-        n = len(self.hw.strip.contacts)
+        n = (len(self.hw.strip.contacts), len(self._rest_host))  # a new stop may place axles the strip could not
         if n != self._axles_from:
             try:
                 groups = self._positions_from_pads(list(self.hw.strip.decode(stops_s=self._stops_device_s())))
@@ -508,7 +508,7 @@ class HardwareDeckPort:
         self._rest_host = []
         self._pad_samples.clear()
         self._groups = ()
-        self._axles_from = -1
+        self._axles_from = (-1, -1)
 
     def health(self) -> Mapping[str, DeviceHealth]:
         out: dict[str, DeviceHealth] = {}

@@ -214,6 +214,7 @@ def open_station(
                 tare_high_n=d.pad_tare_high_n,
                 tare_low_n=d.pad_tare_low_n,
                 clock=hw.clock.now_s,
+                strip_to_scale_m=d.scale_start_x_m - d.strip_x_m,
             )
             closing(port)
             insp = Inspection(

@@ -254,6 +254,53 @@ def test_threshold_is_a_physical_acceleration(name: str, scenario_runs) -> None:
     assert any("neared wheel lift on the deck" in n for n in summary.get("verdict_notes", []))
 
 
+def _true_fifth_wheel(name: str) -> tuple[float, float]:
+    """The scenario's kingpin offset ahead of the drive group's centre and its tractor wheelbase, m: the entries an
+    operator who taped them would make (from the true vehicle's WFR = W5 e / L and its axle layout)."""
+    s = load_scenario(name)
+    rear = [s.layout.axles[k].behind_front_m for k in s.layout.group_axles("tractor_rear")]
+    front = [s.layout.axles[k].behind_front_m for k in s.layout.group_axles("front")]
+    L = sum(rear) / len(rear) - sum(front) / len(front)
+    return L * s.vehicle.WFR / s.vehicle.W5, L
+
+
+# ZS3 error at the quick tilt with the scenario's entries alone (the typical fifth-wheel position): Test #2 carries
+# no fifth-wheel load forward (WFR = 0), the typical kingpin 0.3 m ahead makes its WS3 3.5% high, and the tilt
+# measures WS3 x ZS3: -2.1% (-0.5% with the true position entered). docs/measurement.md, "Scenarios".
+ZS3_TYPICAL_FIFTH_WHEEL_TOL = {"test2": 0.03}
+
+
+@pytest.mark.parametrize("name", SCENARIO_PARAMS)
+def test_trailer_cg_height_within_2_percent_where_the_operator_entered_the_truth(name: str, scenario_runs) -> None:  # type: ignore[no-untyped-def]
+    """The model-consistent ZS3 of every assessed scenario within 2% of its truth with the true entries (the
+    scenario's, plus the taped fifth-wheel position it leaves blank), re-analysed from the logged inspection; and
+    as the station ran it (the typical fifth-wheel position) within 2% but where that position is far off."""
+    run = scenario_runs[name].result(timeout=SCENARIO_TIMEOUT_S)
+    summary, db = run["summary"], run["db"]
+    if not summary["analysis"]["assessed"]:
+        assert name == "lifts_below_max", summary["analysis"]["reason"]
+        return
+    true_zs3 = load_scenario(name).vehicle.ZS3
+    as_run = summary["analysis"]["zs3_model_m"] / true_zs3 - 1
+    assert abs(as_run) <= ZS3_TYPICAL_FIFTH_WHEEL_TOL.get(name, 0.02), (name, as_run)
+    rec = loads_recording(LogRepository.open_read_only(db).export_recording(int(summary["inspection_id"])).dumps())
+    e, L = _true_fifth_wheel(name)
+    entered = analyse(replace(rec, entries=replace(rec.entries, fifth_wheel_ahead_m=e, tractor_wheelbase_m=L)))
+    assert entered.zs3_model_m is not None
+    err = entered.zs3_model_m / true_zs3 - 1
+    assert abs(err) <= 0.02, (name, err, as_run)
+    # the station's procedure stops with the front axle on the pads before the drive axles cross the strip: the
+    # strip's timing cannot measure the wheelbase across that stop; the pads can, where the port knows where they
+    # are (HardwareDeckPort strip_to_scale_m), else the typical one is used and the result says so
+    wb = summary["analysis"]["parameters"]["tractor_wheelbase"]
+    if wb["source"] == "measured":
+        assert wb["value"] == pytest.approx(L, abs=0.03), (name, wb["value"], L)
+        assert wb["precision_rel"] * wb["value"] < 0.1
+    else:
+        assert wb["source"] == "default"
+        assert any("wheelbase not measured" in n for n in summary["analysis"]["notes"])
+
+
 CHILD = textwrap.dedent(
     """
     import sys
