@@ -472,3 +472,23 @@ async def test_the_result_at_80x24_cuts_no_text_and_draws_each_groups_tilt_plot(
             assert f"tilt fit {group}" in drawn and "up fit" in drawn and "down points" in drawn
             await pilot.press("tab")
             await pilot.pause()
+
+
+async def test_a_suspension_list_shows_each_name_on_one_line_at_80_columns() -> None:
+    """The dropdown was as narrow as its field: "steel-multileaf (steel)" wrapped in two (found in tmux)."""
+    from textual.widgets import Select
+    from textual.widgets._select import SelectOverlay
+
+    s = fake_session(replace(ready_view(), state="entries", step="Entries"))
+    app = StationConsole(s, live=False)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("v")
+        await settle(pilot, lambda: on_screen(app, "vehicle"))
+        select = app.screen.query_one("#susp_tractor_rear", Select)
+        select.focus()
+        await pilot.press("enter")
+        await settle(pilot, lambda: select.expanded)
+        overlay = select.query_one(SelectOverlay)
+        longest = max(len(str(option.prompt)) for option in overlay.options)
+        assert overlay.region.width >= longest + 4  # its border and padding beside the longest name
+        assert overlay.region.right <= SIZE[0]
