@@ -174,6 +174,26 @@ class TornadoItem:
 
 
 @dataclass(frozen=True)
+class UncheckedEntry:
+    """An operator entry the tilt could not check (it moves the groups' slopes less than the consistency test
+    resolves), whose misidentification moves the threshold: the interval carries it."""
+
+    parameter: str  # the vehicle parameter (e.g. "spring2", the tractor rear spring table)
+    factors: tuple[float, ...]  # the misidentifications (scale factors) the tilt would not have seen
+    threshold_range_g: tuple[float, float]  # the threshold over those factors and the nominal entry, g
+    decides_verdict: bool  # the verdict became REFER because of it
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "parameter": self.parameter,
+            "description": _describe(self.parameter, self.parameter),
+            "factors": list(self.factors),
+            "threshold_range_g": [_num(self.threshold_range_g[0]), _num(self.threshold_range_g[1])],
+            "decides_verdict": self.decides_verdict,
+        }
+
+
+@dataclass(frozen=True)
 class AnalysisResult:
     assessed: bool
     reason: str | None
@@ -197,6 +217,7 @@ class AnalysisResult:
     notes: tuple[str, ...] = ()
     consistency: Consistency | None = None
     conventions: str = rm.DEFAULT_CONVENTIONS  # the roll model's conventions that produced every number
+    unchecked_entries: tuple[UncheckedEntry, ...] = ()  # entries the tilt could not check that move the threshold
 
     def to_dict(self) -> dict[str, Any]:
         fits = []
@@ -293,6 +314,7 @@ class AnalysisResult:
             },
             "parameters": params,
             "notes": list(self.notes),
+            "unchecked_entries": [u.to_dict() for u in self.unchecked_entries],
         }
 
 
@@ -1081,8 +1103,15 @@ def analyse(
                     f" ({', '.join(f'{x:.3f} g' for x in finite)} from each group's own CG height)"
                 )
     widened = _unchecked_interval(interval, threshold, unchecked_a)
+    unchecked_entries: list[UncheckedEntry] = []
     if unchecked is not None and widened is not None:
         interval = widened
+        refer = verdict is not Verdict.REFER and verdict_for(interval, limit.limit_g, opts.policy) is Verdict.REFER
+        unchecked_entries.append(
+            UncheckedEntry(
+                "spring2", unchecked.factors, (min(threshold, *unchecked_a), max(threshold, *unchecked_a)), refer
+            )
+        )
         notes.append(
             "the tilt did not take up the fifth-wheel lash (the trailer rolled"
             f" {unchecked.rel_roll_deg:.2f} deg on the tractor; the lash is taken up at {unchecked.free_deg:.2f}"
@@ -1138,6 +1167,7 @@ def analyse(
         notes=tuple(notes),
         consistency=consistency,
         conventions=cv or rm.DEFAULT_CONVENTIONS,
+        unchecked_entries=tuple(unchecked_entries),
     )
 
 

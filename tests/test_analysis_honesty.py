@@ -177,8 +177,13 @@ def test_an_unchecked_tractor_spring_is_said_and_carried_into_the_interval(test2
     assert r.interval_g[0] <= truth <= r.interval_g[1]
     assert r.interval_g[0] < truth - 0.003  # the softer spring's threshold, not just the edge of the interval
     # a limit between the nominal lower bound and the widened one: the tilt cannot decide, so REFER
+    (entry,) = r.to_dict()["unchecked_entries"]  # the same, for the ticket, the console and the office to query
+    assert entry["parameter"] == "spring2" and entry["description"] == "tractor rear spring table"
+    lo, hi = entry["threshold_range_g"]
+    assert lo < r.threshold_g < hi and not entry["decides_verdict"]
     limits = {"general": Threshold("general", round(r.interval_g[0] + 0.004, 3), "test")}
-    assert analyse(rec, thresholds=limits, options=OPTS).verdict.value == "REFER"
+    refer = analyse(rec, thresholds=limits, options=OPTS)
+    assert refer.verdict.value == "REFER" and refer.unchecked_entries[0].decides_verdict
 
 
 def test_no_unchecked_note_where_the_tilt_checks_the_tractor_spring_or_there_is_no_lash(test2: Vehicle) -> None:
@@ -190,6 +195,7 @@ def test_no_unchecked_note_where_the_tilt_checks_the_tractor_spring_or_there_is_
     r2 = analyse(simulate_recording(no_lash, truth_entries(test2, known_values=known), seed=18), options=OPTS)
     assert r2.estimate is not None and r2.estimate.vehicle.LASH5 == 0.0
     assert not any(UNCHECKED in n for n in r2.notes)
+    assert r1.to_dict()["unchecked_entries"] == [] and r2.unchecked_entries == ()
 
 
 LIMIT_G = 0.35  # the general class's limit (the verdict a trial is judged by)
