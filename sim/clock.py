@@ -14,9 +14,10 @@ a **gate** until the station has caught up with everything the deck has done so 
 
 So a busy host only makes a run take longer (or, wall-paced, makes data time fall behind the wall clock): no
 frame ever looks late in data time, and no watchdog of either side fires because the host starved a thread.
-A consumer that consumes nothing for ``ABSENT_AFTER_WALL_S`` of host time (nobody reads the port, a test's extra
-bus) is no longer waited for until it consumes again, so a deck with no station attached still runs; a hold kept
-for ``HOLD_LAPSE_WALL_S`` lapses (its command waits for something only data time brings).
+A consumer that consumes nothing for ``VIRTUAL_ABSENT_AFTER_WALL_S`` of host time (``ABSENT_AFTER_WALL_S``
+wall-paced; nobody reads the port) is no longer waited for until it consumes again, so a deck with no station
+attached still runs; a hold kept for ``HOLD_LAPSE_WALL_S`` lapses (its command waits for something only data time
+brings).
 
 In virtual time the physics steps as discrete events (sim/deck.py): steps run back to back while nothing is due,
 and a participant starts on the ``ALIGN_S`` grid, so the periodic threads wake at the same steps as the devices'
@@ -42,7 +43,11 @@ from can.interfaces.virtual import channels_lock as virtual_channels_lock
 
 logger = logging.getLogger(__name__)
 
-ABSENT_AFTER_WALL_S = 5.0  # host s without progress after which a consumer or thread is treated as absent
+# host s without progress after which a consumer or a thread is treated as absent (no longer waited for): wall-paced
+# (training) a stuck part must not freeze the deck for long; virtual, a starved part must not change the run (a
+# load-cell reader on a host at load 12 went 5 s without a read once in 14 runs, and the run ended otherwise)
+ABSENT_AFTER_WALL_S = 5.0
+VIRTUAL_ABSENT_AFTER_WALL_S = 60.0
 # host s after which a hold no longer holds data time: a station command that waits for something only data time
 # brings (a drive braking to rest before its fault reset, a silent drive) goes on in data time after this
 HOLD_LAPSE_WALL_S = 2.0
@@ -83,7 +88,7 @@ class _Consumer:
     stuck_since_wall: float | None = None
     absent: bool = False
 
-    def blocking(self, now_wall: float) -> bool:
+    def blocking(self, now_wall: float, absent_after_wall_s: float) -> bool:
         try:
             n = self.pending()
         except Exception:  # noqa: BLE001 - a consumer that cannot say is not waited for
@@ -97,12 +102,12 @@ class _Consumer:
             self.absent = False
             self.stuck_since_wall = now_wall
         self.last_pending = n
-        if not self.absent and now_wall - self.stuck_since_wall > ABSENT_AFTER_WALL_S:
+        if not self.absent and now_wall - self.stuck_since_wall > absent_after_wall_s:
             self.absent = True
             logger.warning(
                 "simulated clock: %s consumed nothing for %.0f s of host time: no longer waited for",
                 self.name,
-                ABSENT_AFTER_WALL_S,
+                absent_after_wall_s,
             )
         return not self.absent
 
@@ -202,6 +207,7 @@ class SimClock:
         self.time_scale = time_scale
         self._virtual = virtual
         self.hold_lapse_wall_s = HOLD_LAPSE_WALL_S if virtual else PACED_HOLD_LAPSE_WALL_S
+        self.absent_after_wall_s = VIRTUAL_ABSENT_AFTER_WALL_S if virtual else ABSENT_AFTER_WALL_S
         self.died_wall_s: float | None = None  # host time the physics died: data time then runs on with the wall
         self.running = False  # the physics thread is stepping (sleeps wait for it)
         self._lock = threading.Lock()
@@ -230,7 +236,9 @@ class SimClock:
         with self._lock:
             w = self._waiters.get(me)
             if w is None:
-                w = self._waiters[me] = _Waiter(threading.current_thread().name, False, wake)
+                w = self._waiters[me] = _Waiter(
+                    threading.current_thread().name, False, wake, absent_after_wall_s=self.absent_after_wall_s
+                )
             w.wake_s, w.sleeping, w.due_wall, w.absent = wake, True, None, False
             w.event.clear()
             self.changes += 1
@@ -253,12 +261,12 @@ class SimClock:
         return any(w is not me and not w.absent and not (w.sleeping and w.wake_s > now) for w in self._waiters.values())
 
     @contextmanager
-    def participant(self, absent_after_wall_s: float = ABSENT_AFTER_WALL_S) -> Iterator[None]:
+    def participant(self, absent_after_wall_s: float | None = None) -> Iterator[None]:
         """While in this block the calling thread keeps time on this clock: between two ``sleep_s`` calls the
         physics waits for it, so its periodic work happens at its data time however busy the host. Nested blocks of
         one thread are one participation (the outermost ends it). ``absent_after_wall_s``: host s at work after
         which the thread is no longer waited for (a thread that waits on the host for something only data time
-        brings would otherwise stop the deck for good)."""
+        brings would otherwise stop the deck for good; default the clock's ``absent_after_wall_s``)."""
         me = threading.get_ident()
         with self._lock:
             w = self._waiters.get(me)
@@ -269,7 +277,9 @@ class SimClock:
                     True,
                     self._world_time(),
                     sleeping=False,
-                    absent_after_wall_s=absent_after_wall_s,
+                    absent_after_wall_s=self.absent_after_wall_s
+                    if absent_after_wall_s is None
+                    else absent_after_wall_s,
                 )
                 self.changes += 1
         if nested:  # already on the clock: the outer block ends it
@@ -332,7 +342,7 @@ class SimClock:
             if self._held(wall):
                 return now_s
             for c in self._consumers.values():
-                if c.blocking(wall):
+                if c.blocking(wall, self.absent_after_wall_s):
                     return now_s
             limit = float("inf")
             for w in self._waiters.values():
@@ -377,7 +387,8 @@ class SimClock:
         while self.running and self.died_wall_s is None:
             wall = time.monotonic()
             with self._lock:
-                busy = self._held(wall) or any(c.blocking(wall) for c in self._consumers.values())
+                absent_s = self.absent_after_wall_s
+                busy = self._held(wall) or any(c.blocking(wall, absent_s) for c in self._consumers.values())
             if not busy:
                 return
             self.wait_for_station()
@@ -388,7 +399,7 @@ class SimClock:
         while self.running and self.died_wall_s is None:
             wall = time.monotonic()
             with self._lock:
-                busy = any(c.blocking(wall) for n, c in self._consumers.items() if n in names)
+                busy = any(c.blocking(wall, self.absent_after_wall_s) for n, c in self._consumers.items() if n in names)
             if not busy:
                 return
             self.wait_for_station()

@@ -83,8 +83,8 @@ def test_sleep_s_waits_data_time_and_the_physics_stops_at_the_wake_up() -> None:
 def test_a_consumer_that_never_consumes_is_given_up_and_logged(
     monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
-    monkeypatch.setattr(simclock, "ABSENT_AFTER_WALL_S", 0.2)
     deck = _virtual_deck()
+    monkeypatch.setattr(deck.clock, "absent_after_wall_s", 0.2)
     try:
         deck.clock.watch("a reader that left", lambda: 5)
         deck.wait_data_time(0.2, timeout_wall_s=30.0)  # advances once the reader is given up
