@@ -4,10 +4,11 @@ lift, one vehicle after another.
 
 Every function here is a transcription of the pure-Python/numpy reference (rollmodel.generic_equations and
 rollmodel.equations; ScalarSystem.newton and rollmodel.newton; continuation.newton_augmented_j, tangent and
-orientation; the per-vehicle rules of rollover.first_lift_many), the same operations in the same order, so the
-numbers agree to rounding (tests/test_kernel.py holds them within 1e-9). Where the reference would leave its common
-path (a singular matrix, a corner of the laws to turn, a lift not placed within its step, a path that ends), the
-batch kernel says so and the caller runs the reference for that vehicle.
+orientation; the per-vehicle rules of rollover.first_lift_many, its corner turn and its lift at the end of a
+path included), the same operations in the same order, so the numbers agree to rounding (tests/test_kernel.py holds
+them within 1e-9). Where the reference would leave its common path (a singular matrix, a corner no step gets round,
+a lift not placed within its step, a path that ends without a lift), the batch kernel says so and the caller runs
+the reference for that vehicle.
 
 Imported lazily (rollmodel.kernel()): importing numba costs ~0.3 s and the station's processes that never solve
 should not pay it. Compiled once per checkout (cache=True, in model/__pycache__). error_model="numpy": a division
@@ -29,8 +30,9 @@ KFR, COUL, SLIPS, KSTICK, M5, LASH, MSEP, LS = 60, 61, 62, 63, 64, 65, 66, 67
 NPAR = 68
 
 TOL = 1e-11
-# status of a vehicle in first_lift_batch
-DONE, REFERENCE, NO_STATIC = 0, 1, 2
+# status of a vehicle in first_lift_batch; SCALAR: the march went as the reference's to where the reference hands
+# the vehicle to the single-vehicle continuation (its answer is that continuation's whatever the march found)
+DONE, REFERENCE, NO_STATIC, SCALAR = 0, 1, 2, 3
 
 
 def pack(P: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -668,14 +670,52 @@ def newton_augmented(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, x0: np.nda
 # --- the batch solver's march (rollover.first_lift_many), one vehicle at a time -------------------------------
 
 
+LSTSQ_RCOND = 16 * 2.220446049250313e-16  # numpy.linalg.lstsq's rcond=None for a 16 x 16 matrix (eps max(M, N))
+
+
+@njit(cache=True, error_model="numpy")
+def _lstsq_step(A: np.ndarray, F: np.ndarray, dx: np.ndarray) -> bool:
+    """rollmodel.solve_each's step for a singular A (16,16): the least-squares dx with A dx = -F. Only where the
+    reference certainly takes the same: A has exactly zero rows (an axle with no tyre on the ground; numpy's solve
+    raises there whatever its rounding), the singular values below the cutoff are those rows' (one each: rounding
+    noise of exact zeros) and the others are far above it; False otherwise (the reference decides)."""
+    zero_rows = 0
+    for r in range(16):
+        nz = False
+        for c in range(16):
+            if A[r, c] != 0.0:
+                nz = True
+                break
+        if not nz:
+            zero_rows += 1
+    if zero_rows == 0:
+        return False
+    x, _, _, sv = np.linalg.lstsq(A, -F, rcond=LSTSQ_RCOND)
+    cut = LSTSQ_RCOND * sv[0]
+    dropped = 0
+    for v in sv:
+        if v < cut:
+            dropped += 1
+        elif v <= 100.0 * cut:
+            return False
+    if dropped != zero_rows:
+        return False
+    for v in range(16):
+        if not np.isfinite(x[v]):
+            return False
+        dx[v] = x[v]
+    return True
+
+
 @njit(cache=True, error_model="numpy")
 def _newton_rows(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, x: np.ndarray, c: np.ndarray, target: float,
                  axle: int, max_iter: int, G: np.ndarray, J: np.ndarray, F: np.ndarray, A: np.ndarray, Ft: np.ndarray,
                  At: np.ndarray, dx: np.ndarray, trial: np.ndarray, Sx: np.ndarray,
                  X: np.ndarray) -> tuple[bool, bool]:  # fmt: skip
     """rollover._newton_rows for one vehicle (damping without extra evaluations), in place on x, with the
-    workspaces G ... X; the Jacobian of the equations at the result is left in A[:15]. Returns (converged,
-    regular)."""
+    workspaces G ... X; the Jacobian of the equations at the result is left in A[:15]; a singular matrix with an
+    axle off the ground takes the least-squares step as the reference does (_lstsq_step). Returns (converged,
+    regular: False where a singular matrix was left to the reference)."""
     sc = _scale(prm)
     err = _ev_aug(prm, dp, fp, x, c, target, axle, F, A, G, J, sc)
     done = err < TOL
@@ -686,7 +726,7 @@ def _newton_rows(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, x: np.ndarray,
             break
         if fresh:
             ok, _ = _solve_into(A, F, dx, Sx, X)
-            if not ok:
+            if not ok and not _lstsq_step(A, F, dx):
                 return False, False
         for v in range(16):
             trial[v] = x[v] + lam * dx[v]
@@ -750,13 +790,104 @@ def _slope(prm: np.ndarray, z: np.ndarray, i: int, t: np.ndarray, w: np.ndarray)
 
 
 @njit(cache=True, error_model="numpy")
+def _turn_corner(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, x: np.ndarray, t_in: np.ndarray, ds0: float,
+                 w: np.ndarray, min_frac: float, corr_iter: int, retrace_cos: float, x_out: np.ndarray,
+                 t_dir: np.ndarray, t_new: np.ndarray, G: np.ndarray, J: np.ndarray, F: np.ndarray, A: np.ndarray,
+                 Ft: np.ndarray, At: np.ndarray, dx: np.ndarray, trial: np.ndarray, Sx: np.ndarray, X: np.ndarray,
+                 B: np.ndarray, rhs: np.ndarray) -> tuple[int, float, float]:  # fmt: skip
+    """rollover._batch_turn for one vehicle (continuation.Follower._turn_corner): where no hyperplane ahead of the
+    incoming tangent t_in cuts the path at x, step along the null direction of the Jacobian a little past the kink,
+    in the orientation that turns least without retracing the incoming path. Into x_out, t_dir, t_new: the new
+    state, the direction taken, the tangent there. Returns (1 turned, 0 no turn found, -1 a singular matrix; the
+    step taken; the orientation there)."""
+    lin = int(np.int64(-1))
+    _, J0 = residual_jacobian(prm, dp, fp, x)
+    big0 = 0.0
+    for e in range(15):
+        for v in range(16):
+            if abs(J0[e, v]) > big0:
+                big0 = abs(J0[e, v])
+    best = -np.inf
+    ds_out = 0.0
+    h = ds0 * min_frac
+    probe = np.empty(16)
+    Jw = np.empty((15, 16))
+    tc = np.empty(16)
+    c = np.empty(16)
+    xn = np.empty(16)
+    for q in range(3):
+        if best > -np.inf:
+            break
+        reach = 2.0 * 4.0**q  # 2, 8, 32 steps of the shortest length
+        for v in range(16):
+            probe[v] = x[v] + (reach * h) * t_in[v] / w[v]
+        _, J1 = residual_jacobian(prm, dp, fp, probe)
+        same = True
+        dmax = 0.0
+        for e in range(15):
+            for v in range(16):
+                if (J1[e, v] == 0.0) != (J0[e, v] == 0.0):
+                    same = False
+                d = abs(J1[e, v] - J0[e, v])
+                if d > dmax:
+                    dmax = d
+        if same and dmax <= 1e-9 * big0:
+            continue  # the same regime: no kink within reach
+        for e in range(15):
+            for v in range(16):
+                Jw[e, v] = J1[e, v] / w[v]
+        vt = np.linalg.svd(Jw)[2]
+        for si in range(2):
+            sign = 1.0 if si == 0 else -1.0
+            dot = 0.0
+            for v in range(16):
+                tc[v] = sign * vt[15, v]
+                dot += tc[v] * t_in[v]
+            if not dot >= -retrace_cos:
+                continue  # back along the way we came
+            for fi in range(2):
+                dsk = ds0 * (1.0 / 8 if fi == 0 else 1.0 / 32)
+                target = 0.0
+                for v in range(16):
+                    c[v] = tc[v] * w[v]
+                    target += c[v] * x[v]
+                target += dsk
+                for v in range(16):
+                    xn[v] = x[v] + dsk * tc[v] / w[v]
+                ok, reg = _newton_rows(prm, dp, fp, xn, c, target, lin, corr_iter, G, J, F, A, Ft, At, dx, trial,
+                                       Sx, X)  # fmt: skip
+                if not reg:
+                    return -1, 0.0, 1.0
+                nd = _wnorm(xn, x, w)
+                cos_in = _wdot(xn, x, w, t_in) / max(nd, 1e-300)
+                if ok and cos_in >= -retrace_cos and cos_in > best:
+                    best = cos_in
+                    x_out[:] = xn
+                    t_dir[:] = tc
+                    ds_out = dsk
+                if ok:
+                    break
+    if not best > -np.inf:
+        return 0, 0.0, 1.0
+    _, Jn = residual_jacobian(prm, dp, fp, x_out)
+    ok, sgn = _tangent_into(Jn, t_dir, w, t_new, B, rhs, Sx, X)
+    if not ok:
+        return -1, 0.0, 1.0
+    return 1, ds_out, sgn
+
+
+@njit(cache=True, error_model="numpy")
 def _first_lift_one(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, step: float, p3_max: float, max_rounds: int,
                     consts: np.ndarray, out: np.ndarray) -> int:  # fmt: skip
-    """One vehicle of rollover.first_lift_many on its common path; out = (ay, trailer roll, axle 1-3). Returns
-    DONE, or REFERENCE where the reference must finish it (a path that ends or turns a corner, a lift not placed
-    within its step, a singular matrix), or NO_STATIC."""
-    w_a, corr_iter, min_frac, locate_frac, max_dev, lift_tol, dip_margin, max_x0 = (
-        consts[0], int(consts[1]), consts[2], consts[3], consts[4], consts[5], consts[6], consts[7])  # fmt: skip
+    """One vehicle of rollover.first_lift_many; out = (ay, trailer roll, axle 1-3). Where the step cannot be
+    shortened further it ends at a wheel on the edge of lifting or turns the corner of the laws as the reference
+    does (_lift_at_end, _batch_turn). Returns DONE; SCALAR where the reference gives the vehicle to the
+    single-vehicle continuation (a path that ends without a lift or at a corner it cannot turn, a lift not placed
+    within its step); REFERENCE where the reference must finish it (a singular matrix it handles otherwise); or
+    NO_STATIC."""
+    w_a, corr_iter, min_frac, locate_frac, max_dev, lift_tol, dip_margin, max_x0, end_margin, retrace_cos = (
+        consts[0], int(consts[1]), consts[2], consts[3], consts[4], consts[5], consts[6], consts[7], consts[8],
+        consts[9])  # fmt: skip
     w = np.ones(16)
     w[0] = w_a
     z, ok, reg = newton(prm, dp, fp, np.zeros(16), np.arange(15), TOL, 40)
@@ -791,6 +922,7 @@ def _first_lift_one(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, step: float
     pred = np.empty(16)
     c = np.empty(16)
     t_new = np.empty(16)
+    t_turn = np.empty(16)
     Jn = np.empty((15, 16))
     lo_z = np.empty(16)
     lo_t = np.empty(16)
@@ -819,9 +951,30 @@ def _first_lift_one(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, step: float
             okn = _wdot(zn, z, w, t_new) > 0.0 or at_min
         if not okn:
             ds *= 0.5
-            if ds < ds0 * min_frac:
-                return REFERENCE
-            continue
+            if ds >= ds0 * min_frac:
+                continue
+            # the path ends or turns a corner of the laws: a wheel at the edge of lifting lifts right there
+            # (rollover._lift_at_end), else the corner is turned (_batch_turn) and that step is the one taken
+            ax = 0
+            for i in range(1, 3):
+                if m[i] < m[ax]:
+                    ax = i
+            if m[ax] < end_margin:
+                ze = z.copy()
+                oke, reg = _newton_rows(prm, dp, fp, ze, e, 0.0, ax, loc_iter, G, J, F, A, Ft, At, dx, trial, Sx, X)
+                if not reg:
+                    return REFERENCE
+                if oke:
+                    out[0], out[1], out[2] = ze[0], ze[15], ax + 1
+                    return DONE
+            turned, ds_t, orient_t = _turn_corner(prm, dp, fp, z, t, ds0, w, min_frac, corr_iter, retrace_cos,
+                                                  zn, t_turn, t_new, G, J, F, A, Ft, At, dx, trial, Sx, X, B,
+                                                  rhs)  # fmt: skip
+            if turned != 1:
+                return SCALAR if turned == 0 else REFERENCE  # no way round the corner: the single-vehicle follower
+            t[:] = t_turn  # the direction the corner was turned in
+            ds = ds_t
+            orient = orient_t
         for i in range(3):
             mn[i] = margin(prm, zn, i)
         long = ds > ds0 * min_frac
@@ -852,9 +1005,9 @@ def _first_lift_one(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, step: float
         m[:] = mn
         ds = min(2.0 * ds, ds0)
         if z[15] > p3_max or (z[15] < -step and z[0] < 0):
-            return REFERENCE
+            return SCALAR
     if not bracket:
-        return REFERENCE
+        return SCALAR
     best = np.inf
     found = False
     ze = np.empty(16)
@@ -873,12 +1026,12 @@ def _first_lift_one(prm: np.ndarray, dp: np.ndarray, fp: np.ndarray, step: float
         reach = 1.5 * max(br_ds, _wnorm(hi_z, lo_z, w))
         near = _wnorm(ze, lo_z, w) <= reach
         if not (oke and near and sigma >= -1e-9 * br_ds and sigma <= br_ds * (1 + 1e-9)):
-            return REFERENCE
+            return SCALAR  # not placed within its step
         if sigma < best:
             best = sigma
             out[0], out[1], out[2] = ze[0], ze[15], i + 1
             found = True
-    return DONE if found else REFERENCE
+    return DONE if found else SCALAR
 
 
 @njit(cache=True, error_model="numpy")

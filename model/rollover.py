@@ -516,9 +516,10 @@ def first_lift_many(
     """First wheel lift of many vehicles, vectorised: the same arclength continuation and lift location as
     solve_exact, for all vehicles at once, turning the corners of the laws (and ending at a lift that is one) as
     the single-vehicle follower does; the few it cannot finish (a lift placed off its step, a corner it cannot
-    turn) are finished by the single-vehicle continuation. Vehicles given as ModelArrays keep the
-    conventions they were built with. A vehicle whose path ends before any wheel lifts has no threshold (NaN,
-    axle 0, not converged)."""
+    turn, a path that ends without a lift) are finished by the single-vehicle continuation, as the numpy
+    reference finishes them; a vehicle whose march meets a singular matrix the compiled march leaves to the
+    reference. Vehicles given as ModelArrays keep the conventions they were built with. A vehicle whose path ends
+    before any wheel lifts has no threshold (NaN, axle 0, not converged)."""
     if isinstance(vehicles, rm.ModelArrays):
         P = vehicles
     else:
@@ -526,8 +527,8 @@ def first_lift_many(
     k = rm.kernel()
     if k is None or P.spring_dp is None:
         return _first_lift_many_reference(P, step_deg, max_trailer_roll_deg)
-    # the compiled march, vehicle by vehicle, on the common path; the reference finishes the others (each
-    # vehicle's answer depends on nothing else in the batch, so it is the answer the reference gives)
+    # the compiled march, vehicle by vehicle, corners of the laws included; the reference finishes the few others
+    # (each vehicle's answer depends on nothing else in the batch, so it is the answer the reference gives)
     prm, dp, fp = k.pack(P)
     rounds = int(8 * max_trailer_roll_deg / step_deg) + 400
     out, status = k.first_lift_batch(
@@ -537,7 +538,13 @@ def first_lift_many(
     ay, roll = out[:, 0].copy(), out[:, 1].copy()
     axle = np.where(done, out[:, 2], 0.0).astype(int)
     converged = done.copy()
-    rest = np.flatnonzero(~done)
+    for v in np.flatnonzero(status == k.SCALAR):  # where the reference too ends with the single-vehicle follower
+        lift = _scalar_first_lift(rm.subset(P, np.array([v])), step_deg * DEG, max_trailer_roll_deg * DEG)
+        if lift is not None:
+            ay[v], roll[v], axle[v], converged[v] = lift.ay_g, lift.trailer_roll_rad, lift.axle, True
+        else:
+            ay[v], roll[v], axle[v], converged[v] = math.nan, math.nan, 0, False
+    rest = np.flatnonzero(~done & (status != k.SCALAR))
     if rest.size:
         ref = _first_lift_many_reference(rm.subset(P, rest), step_deg, max_trailer_roll_deg)
         ay[rest], roll[rest], axle[rest], converged[rest] = ref.ay_g, ref.trailer_roll_rad, ref.axle, ref.converged
@@ -547,7 +554,7 @@ def first_lift_many(
 def kernel_constants() -> np.ndarray:
     """The continuation's constants in the order model.kernel.first_lift_batch takes them."""
     return np.array([arc_weights()[0], CORRECTOR_ITER, MIN_STEP_FRACTION, LOCATE_FRACTION, MAX_DEVIATION,
-                     LIFT_TOL, DIP_MARGIN, MAX_STEP_X0])  # fmt: skip
+                     LIFT_TOL, DIP_MARGIN, MAX_STEP_X0, END_LIFT_MARGIN, RETRACE_COS])  # fmt: skip
 
 
 def _first_lift_many_reference(P: rm.ModelArrays, step_deg: float, max_trailer_roll_deg: float) -> BatchLift:

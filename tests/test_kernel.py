@@ -9,12 +9,14 @@ lash), under the report's conventions and the legacy ones.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from model import kernel as k
 from model import rollmodel as rm
+from model import rollover
 from model.rollover import RollResult, first_lift_many, kernel_constants, solve_exact
 from model.vehicle import SCALAR_FIELDS, Vehicle, VehicleError, load_vehicle_toml
 
@@ -25,6 +27,8 @@ REL = 1e-9
 def _base(name: str) -> Vehicle:
     if name.startswith("fold"):
         return load_vehicle_toml(ROOT / "tests" / "data" / f"fold-lash-{name[-1]}.toml")
+    if name == "corner":  # the vehicle of a simulated inspection of test1: corners of the laws at the trailer lift
+        return load_vehicle_toml(ROOT / "tests" / "data" / "corner-sim-test1.toml")
     return load_vehicle_toml(ROOT / "config" / "vehicles" / f"{name}.toml")
 
 
@@ -150,20 +154,66 @@ def test_exact_solver_agrees_with_reference(conv: str) -> None:
 
 
 @pytest.mark.parametrize("conv", ["report", "legacy"])
-def test_batch_agrees_with_reference(conv: str) -> None:
+def test_batch_agrees_with_reference(conv: str, monkeypatch: pytest.MonkeyPatch) -> None:
     vs = _random(_base("test1"), 40, 0.15, seed=11) + _random(_base("test2"), 30, 0.15, seed=12)
     vs += _random(_base("fold-a"), 15, 0.03, seed=13) + _random(_base("fold-b"), 15, 0.03, seed=14)
-    vs += [_base(n) for n in ("test1", "test2", "fold-a", "fold-b")]
+    vs += [_base(n) for n in ("test1", "test2", "fold-a", "fold-b", "corner")]
+    # the Monte Carlo of a simulated inspection: paths that turn a corner of the laws (the fifth wheel reaching its
+    # separation moment, a spring changing segment), end at the trailer's lift, or meet an axle with no tyre on the
+    # ground inside a corrector (a least-squares step); the compiled march used to leave all of them to the reference
+    vs += _random(_base("corner"), 40, 0.02, seed=15)
+    # a lift the batch does not place within its step (report: the second, legacy: the first): the single-vehicle
+    # continuation finishes it in both
+    vs += _random(_base("fold-a"), 8, 0.03, seed=17)[-1:] + _random(_base("fold-b"), 8, 0.03, seed=19)[-1:]
     fast = first_lift_many(vs, conventions=conv)
+    seen: dict[str, int] = {"turned": 0, "lift at the end": 0, "least squares": 0, "single vehicle": 0}
+    turn, at_end, solve_each, single = (
+        rollover._batch_turn,
+        rollover._lift_at_end,
+        rm.solve_each,
+        rollover._scalar_first_lift,
+    )
+
+    def turn_spy(*args: Any) -> Any:
+        res = turn(*args)
+        seen["turned"] += int(res[0].sum())
+        return res
+
+    def at_end_spy(*args: Any) -> Any:
+        res = at_end(*args)
+        seen["lift at the end"] += res[0].size
+        return res
+
+    def solve_spy(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        try:
+            np.linalg.solve(A, b[:, :, None])
+        except np.linalg.LinAlgError:
+            seen["least squares"] += 1  # a singular matrix among them: solve_each takes its least-squares step
+        return solve_each(A, b)
+
+    def single_spy(*args: Any) -> Any:
+        seen["single vehicle"] += 1
+        return single(*args)
+
+    monkeypatch.setattr(rollover, "_batch_turn", turn_spy)
+    monkeypatch.setattr(rollover, "_lift_at_end", at_end_spy)
+    monkeypatch.setattr(rm, "solve_each", solve_spy)
+    monkeypatch.setattr(rollover, "_scalar_first_lift", single_spy)
     with rm.reference_only():
         ref = first_lift_many(vs, conventions=conv)
+    monkeypatch.undo()
+    assert seen["turned"] > 0 and seen["lift at the end"] > 0 and seen["single vehicle"] > 0, seen
+    if conv == "report":
+        assert seen["least squares"] > 0, seen
     assert np.array_equal(fast.converged, ref.converged)
     assert np.array_equal(fast.axle, ref.axle)
     ok = ref.converged
     assert ok.sum() > 90
     assert np.allclose(fast.ay_g[ok], ref.ay_g[ok], rtol=REL, atol=0.0)
     assert np.allclose(fast.trailer_roll_rad[ok], ref.trailer_roll_rad[ok], rtol=REL, atol=0.0)
-    # the kernel finished most of them itself (the reference only where the path turns a corner of the laws)
+    # the kernel finished them itself, corners and least-squares steps included, but for the lift the single-vehicle
+    # continuation finishes (as in the reference); none went to the numpy march
     prm, dp, fp = k.pack(rm.model_arrays(vs, conv))
     _, status = k.first_lift_batch(prm, dp, fp, np.radians(0.5), np.radians(20.0), 720, kernel_constants())
-    assert np.mean(status == k.DONE) > 0.5
+    assert np.sum(status == k.SCALAR) >= 1
+    assert np.all((status == k.DONE) | (status == k.SCALAR))
