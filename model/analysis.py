@@ -486,39 +486,53 @@ def measured_slope(c: CgAnalysis) -> MeasuredSlope:
 
 def model_slopes(vehicles: Sequence[Vehicle], thetas: Array, conventions: str | None = None) -> Array:
     """Load-transfer slope d[H0/W - H/(W cos theta)]/d tan(theta) of groups 2 and 3 (N,2), line with intercept
-    fitted over `thetas` (rad) in the roll model's tilt mode, all vehicles and angles in one batch."""
-    n, m = len(vehicles), len(thetas)
+    fitted over `thetas` (rad) in the roll model's tilt mode, all vehicles and angles in one batch. `thetas`: one
+    range for both groups (m,), or each group's own (2, m): tractor rear, trailer (their tilts may end apart)."""
+    rows = np.atleast_2d(np.asarray(thetas, dtype=float))
+    own = rows.shape[0] == 2 and not np.array_equal(rows[0], rows[1])
+    angles = rows.reshape(-1) if own else rows[0]
+    n, m = len(vehicles), len(angles)
     P = _repeat(rm.model_arrays(list(vehicles), conventions), m)
-    th = np.tile(thetas, n)
+    th = np.tile(angles, n)
     high, _, ok = tilt_loads_arrays(P, th)
     if not ok.all():
         raise AnalysisError("the roll model found no equilibrium on the tilted deck for this vehicle")
     H = high[:, 1:].reshape(n, m, 2)
     W = (P.W[:, 1:]).reshape(n, m, 2)
-    y = 0.5 - H / (W * np.cos(thetas)[None, :, None])
-    x = np.tan(thetas)
-    xc = x - x.mean()
-    slope = ((y - y.mean(axis=1, keepdims=True)) * xc[None, :, None]).sum(axis=1) / (xc * xc).sum()
-    return slope  # type: ignore[no-any-return]
+    y = 0.5 - H / (W * np.cos(angles)[None, :, None])
+    x = np.tan(angles)
+    k_m = rows.shape[1]
+    slope = np.empty((n, 2))
+    for k in range(2):
+        cols = slice(k * k_m, (k + 1) * k_m) if own else slice(None)
+        xk, yk = x[cols], y[:, cols, k]
+        xc = xk - xk.mean()
+        slope[:, k] = ((yk - yk.mean(axis=1, keepdims=True)) * xc[None, :]).sum(axis=1) / (xc * xc).sum()
+    return slope
 
 
-def _tilt_top(rec: Recording, cgs: Mapping[str, CgAnalysis]) -> float:
-    """The largest deck angle every tilted group reached (rad)."""
+def _tilt_top(rec: Recording, cgs: Mapping[str, CgAnalysis], name: str | None = None) -> float:
+    """The largest deck angle group ``name`` reached (rad); without a name, the smallest over the tilted groups."""
     tops = []
-    for name in cgs:
-        g = rec.group(name)
+    for g_name in cgs if name is None else (name,):
+        g = rec.group(g_name)
         if g is not None and g.tilt is not None and len(g.tilt):
             tops.append(float(np.max(np.asarray(g.tilt.theta_deg))) * DEG)
     return min(tops) if tops else math.inf
 
 
-def _fit_thetas(cgs: Mapping[str, CgAnalysis], top_rad: float = math.inf) -> Array:
-    """The deck angles (rad) the model's slopes are fitted over: the measured slopes' fit range, ending where the
-    tilt ended (``top_rad``). A line fitted to a curved response depends on its range: the model's over 0.5-6 deg
-    against the measured over 0.5-3 deg made a quick tilt's ZS3 0.6% low on Test #2 (its fifth-wheel lash)."""
-    lo = max(c.options.fit_min_rad for c in cgs.values())
-    hi = min(min(c.options.fit_max_rad for c in cgs.values()), top_rad)
-    return np.linspace(lo, hi if hi > lo else lo + 1e-3, 8)
+def _fit_thetas(cgs: Mapping[str, CgAnalysis], rec: Recording) -> Array:
+    """The deck angles (rad) the model's slopes are fitted over, each group's own (2, 8): its measured slope's fit
+    range, ending where its tilt ended. A line fitted to a curved response depends on its range: the model's over
+    0.5-6 deg against the measured over 0.5-3 deg made a quick tilt's ZS3 0.6% low on Test #2 (its fifth-wheel
+    lash), and one group's tilt may end near lift while the other's reaches the full angle."""
+    rows: dict[str, Array] = {}
+    for name, c in cgs.items():
+        lo = c.options.fit_min_rad
+        hi = min(c.options.fit_max_rad, _tilt_top(rec, cgs, name))
+        rows[name] = np.linspace(lo, hi if hi > lo else lo + 1e-3, 8)
+    first = next(iter(rows.values()))
+    return np.vstack([rows.get(name, first) for name in TILTED_GROUPS])
 
 
 @dataclass(frozen=True)
@@ -937,7 +951,7 @@ def analyse(
         return not_assessed(f"the vehicle description is incomplete: {exc}", vclass, limit, notes=tuple(notes))
     notes += [n for n in est.notes if n not in notes]  # what the estimate assumed (e.g. the typical wheelbase)
     v_rigid = est.vehicle
-    thetas = _fit_thetas(cgs, _tilt_top(recording, cgs))
+    thetas = _fit_thetas(cgs, recording)
     slopes = {k: measured_slope(c) for k, c in cgs.items()}
     measured = {k: (m.value, m.se) for k, m in slopes.items()}
     for gname, m in slopes.items():

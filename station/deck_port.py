@@ -114,6 +114,7 @@ class HardwareDeckPort:
             None if strip_to_scale_m is None else PadGeometry(float(strip_to_scale_m), float(scale_length_m))
         )
         self._pad_samples: deque[PadSample] = deque(maxlen=PAD_SAMPLES_KEPT)
+        self._pad_placed: dict[float, tuple[float, float]] = {}  # drive axle (t_on_s) -> (behind front m, 95% m)
         self._pending: queue.SimpleQueue[tuple[int, str, float] | None] = queue.SimpleQueue()
         self._calls: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()  # "call" commands, in order
         self._gen = 0  # bumped by stop_now: queued commands of an older generation are dropped
@@ -173,13 +174,16 @@ class HardwareDeckPort:
     def _on_loads(self, p: Any) -> None:
         t = self._tare
         loads = PadLoads(p.high_front_n - t[0], p.high_rear_n - t[1], p.low_front_n - t[2], p.low_rear_n - t[3])
-        self._note_rest(loads, bool(p.motion))
         faults = (
             tuple(f"overload {n}" for n, o in zip(_PADS, p.overload, strict=True) if o)
             + tuple(f"channel fault {n}" for n, f in zip(_PADS, p.fault, strict=True) if f)
             + tuple(f"noisy {n}" for n, z in zip(_PADS, getattr(p, "noisy", ()), strict=False) if z)
         )
-        self._emit(LoadSample(int(p.seq), self.clock(), loads, bool(p.motion), faults))
+        self._emit(LoadSample(int(p.seq), self.clock(), loads, bool(p.motion), faults))  # the guard's sample first
+        try:
+            self._note_rest(loads, bool(p.motion))
+        except Exception:  # noqa: BLE001 - the axle positions' bookkeeping must never cost the acquisition
+            log.exception("pad rest bookkeeping failed")
 
     # --- commands -------------------------------------------------------------------------
     def stop_now(self) -> None:
@@ -372,20 +376,27 @@ class HardwareDeckPort:
                 try:
                     drive.wait_at_rest(QUICK_STOP_REST_S)
                 finally:
-                    with self._lock:
-                        self._awaiting = False
-                        self._hold_while_busy()
+                    self._end_await()
         except DeviceTimeout as exc:
             drive.disable()
             done = self.safe_stop(f"the jacks did not come to rest after a quick stop: {exc.user_message}")
+            what = exc.user_message.removeprefix("drive: ")
             raise DeviceFault(
                 "drive",
-                f"{exc.user_message}: drive disabled, its brake holds the deck ({'; '.join(done)})",
+                f"{what}: drive disabled, its brake holds the deck ({'; '.join(done)})",
                 "check the drive's quick stop (0x6085, 0x605A) and brake, then acknowledge and lower the deck",
             ) from exc
+        finally:
+            self._end_await()  # also where entering the clock failed (idempotent)
         with self._lock:
             if gen == self._gen:  # no newer quick stop meanwhile
                 self._stopping = False
+
+    def _end_await(self) -> None:
+        """The wait for rest is over: the clock is held again while commands are outstanding."""
+        with self._lock:
+            self._awaiting = False
+            self._hold_while_busy()
 
     def fault_reset(self, timeout_s: float = 5.0) -> None:
         """CiA 402 fault reset of the drive (the console's reset key), in order with the other commands; waits
@@ -458,7 +469,7 @@ class HardwareDeckPort:
         geo, off = self._pad_geometry, self._strip_offset_s
         if geo is None or off is None or len(groups) < 2 or groups[1].name != "tractor_rear":
             return groups
-        samples, rests = list(self._pad_samples), list(self._rest_host)
+        samples, rests, placed = list(self._pad_samples), list(self._rest_host), self._pad_placed
         # the front group's own spread: the pads see its centre, its first axle is half its length ahead
         first = groups[0].axles
         spread = (first[-1].behind_front_m or 0.0) / 2 if len(first) > 1 else 0.0
@@ -472,6 +483,10 @@ class HardwareDeckPort:
             got = None
             if near is not None:
                 got = front_position_at(samples, t_host, geo, near[2] / near[3], a.speed_mps, measured)
+            # once placed, an axle keeps its place: the samples around its crossing leave the ring on a long stop
+            if got is not None:
+                placed[a.t_on_s] = got
+            got = placed.get(a.t_on_s)
             if got is None:
                 axles.append(a)
                 continue
@@ -490,10 +505,14 @@ class HardwareDeckPort:
         n = (len(self.hw.strip.contacts), len(self._rest_host))  # a new stop may place axles the strip could not
         if n != self._axles_from:
             try:
-                groups = self._positions_from_pads(list(self.hw.strip.decode(stops_s=self._stops_device_s())))
+                groups = list(self.hw.strip.decode(stops_s=self._stops_device_s()))
             except Exception as exc:  # noqa: BLE001 - a decode error keeps the last good groups
                 log.warning("strip decode: %s", getattr(exc, "user_message", exc))
             else:
+                try:
+                    groups = self._positions_from_pads(groups)
+                except Exception:  # noqa: BLE001 - a bug here must not cost the strip's own groups
+                    log.exception("axle positions from the pads failed: the strip's own values are used")
                 notes = {a.position_note for g in groups for a in g.axles if getattr(a, "position_note", "")}
                 for note in sorted(notes):
                     log.info("strip: %s", note)
@@ -507,6 +526,7 @@ class HardwareDeckPort:
         self.hw.strip.reset_contacts()
         self._rest_host = []
         self._pad_samples.clear()
+        self._pad_placed.clear()
         self._groups = ()
         self._axles_from = (-1, -1)
 

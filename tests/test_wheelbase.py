@@ -277,7 +277,12 @@ STRIP_TO_CELLS_M = 1.0  # the pads' entry-end cell line 1 m past the strip, thei
 CELL_SPACING_M = 8.0
 
 
-def _port_over(x_front: Callable[[float], float], t_end_s: float, strip_to_scale_m: float | None):  # type: ignore[no-untyped-def]
+def _port_over(  # type: ignore[no-untyped-def]
+    x_front: Callable[[float], float],
+    t_end_s: float,
+    strip_to_scale_m: float | None,
+    then: Callable[[object], None] | None = None,
+):
     """A HardwareDeckPort over fake devices fed the strip's images and the pads' loads as the vehicle moves by
     ``x_front(t)``; its decoded groups once the vehicle has crossed."""
     from types import SimpleNamespace
@@ -331,6 +336,9 @@ def _port_over(x_front: Callable[[float], float], t_end_s: float, strip_to_scale
                         seq=i // 10,
                     )
                 )
+        if then is not None:
+            port.decoded_groups()
+            then(port)
         return dict(port.decoded_groups())
     finally:
         port.close()
@@ -370,3 +378,16 @@ def test_the_pads_place_nothing_when_they_carry_more_than_they_can_tell_apart() 
     assert front_position_at(one, 1.0, geo, 2 * alone, 1.5) is None
     both = [PadSample(t, 0.0, 3 * alone) for t in (0.99, 1.0, 1.01)]
     assert front_position_at(both, 1.0, geo, alone, 1.5, behind=((1.0, 0.03), (1.3, 0.03))) is None
+
+
+def test_a_placed_drive_axle_keeps_its_place_when_its_samples_leave_the_ring() -> None:
+    """A long stop (the tilts) pushes the samples around the drive axles' crossing out of the pads' ring; a new
+    rest decodes again: the measured positions must not fall back to unmeasured (review finding)."""
+
+    def long_stop(port: object) -> None:
+        port._pad_samples.clear()  # type: ignore[attr-defined]  # ten minutes later
+        port._rest_host.append([1e4, 1e4 + 1.0, 1e5, 10])  # type: ignore[attr-defined]  # another hold
+
+    t_end = 20.0 + 18.5 / 1.5
+    rear = _port_over(_stopped_to_weigh_the_front, t_end, STRIP_TO_CELLS_M, then=long_stop)["tractor_rear"]
+    assert [a.behind_front_m for a in rear] == [pytest.approx(3.9, abs=0.02), pytest.approx(5.22, abs=0.02)]
