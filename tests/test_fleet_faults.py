@@ -93,6 +93,7 @@ def test_answer_lost_after_the_office_committed_is_answered_already_held(
             proxy.arm_answer_lost(b"COMMIT\x00")  # the batch's commit reaches the office, its answer is lost
             lost = syncer.sync_once()
             assert lost.error is not None and lost.sent == 0 and proxy.cuts == 1, lost
+            _wait_until(lambda: _office_idle(office))  # the office has carried out the COMMIT it was sent (load)
             assert _held(office) == 3  # committed at the office, not marked sent at the station
             again = syncer.sync_once()
     assert again.ok and again.already_held == 3 and again.pending == 0, again
