@@ -295,6 +295,8 @@ class JackDrive(CanopenDevice):
                     raise DeviceTimeout(
                         "drive", f"the jacks are not at rest {timeout_s:.1f} s after the quick stop ({seen})"
                     )
+                if gated and not getattr(self.clock, "running", True):
+                    raise DeviceTimeout("drive", "the simulated deck stopped while the jacks were braking")
                 if gated:
                     self._cond.release()
                     try:

@@ -1121,20 +1121,16 @@ def analyse(
     if unchecked is not None and widened is not None:
         interval = widened
         refer = verdict is not Verdict.REFER and verdict_for(interval, limit.limit_g, opts.policy) is Verdict.REFER
-        unchecked_entries.append(
-            UncheckedEntry(
-                "spring2", unchecked.factors, (min(threshold, *unchecked_a), max(threshold, *unchecked_a)), refer
-            )
-        )
+        lo_g, hi_g = min(threshold, *unchecked_a), max(threshold, *unchecked_a)
+        unchecked_entries.append(UncheckedEntry("spring2", unchecked.factors, (lo_g, hi_g), refer))
         notes.append(
             "the tilt did not take up the fifth-wheel lash (the trailer rolled"
             f" {unchecked.rel_roll_deg:.2f} deg on the tractor; the lash is taken up at {unchecked.free_deg:.2f}"
             " deg): the tractor rear suspension entry is not checked by the tilt (30% off, it moves the groups'"
             f" slopes by {100 * unchecked.slope_change_rel:.1f}%, within what the groups' consistency test"
-            f" resolves); threshold {min(threshold, *unchecked_a):.3f}..{max(threshold, *unchecked_a):.3f} g over"
-            " a 30% misidentification, in the interval"
+            f" resolves); threshold {lo_g:.3f}..{hi_g:.3f} g over a 30% misidentification, in the interval"
         )
-        if verdict is not Verdict.REFER and verdict_for(interval, limit.limit_g, opts.policy) is Verdict.REFER:
+        if refer:
             verdict = Verdict.REFER
             notes.append(
                 "REFER: the verdict depends on the tractor rear suspension, which the tilt did not check"

@@ -164,6 +164,8 @@ TRACK_RANGE_M = (1.0, 3.0)  # between dual centres or single-tyre centres
 INNER_HALF_TRACK_RANGE_M = (0.2, 1.5)
 DUAL_SPACING_RANGE_M = (0.0, 0.6)
 AXLE_SPACING_RANGE_M = (0.0, 30.0)
+# an axle's distance behind the front axle (m): a long combination's last axle is beyond one spacing's range
+BEHIND_FRONT_RANGE_M = (0.0, 60.0)
 GROUP_LOAD_RANGE_N = (-1.0e4, 1.0e6)  # one side of one group at zero tilt, tare removed
 # the operator's entries are checked against the one table of entry ranges (model.entry_ranges)
 LEAF_KEYS = tuple(LEAF_RANGES)  # length_m, width_m, thickness_m, leaves, full_length_leaves
@@ -191,11 +193,11 @@ def _num(
     return v
 
 
-def _opt_m(x: Any, where: str) -> float | None:
-    """An optional longitudinal distance, m (None stays None)."""
+def _opt_m(x: Any, where: str, rng: tuple[float, float] = AXLE_SPACING_RANGE_M) -> float | None:
+    """An optional longitudinal distance, m, within ``rng`` (None stays None)."""
     if x is None:
         return None
-    return _num(x, where, lo=AXLE_SPACING_RANGE_M[0], hi=AXLE_SPACING_RANGE_M[1], unit="m")
+    return _num(x, where, lo=rng[0], hi=rng[1], unit="m")
 
 
 def _mapping(x: Any, where: str) -> Mapping[str, Any]:
@@ -268,9 +270,7 @@ def _str_dict(x: Any, where: str, keys: Sequence[str], error: ErrorFactory) -> d
     return out
 
 
-def _num_dict(
-    x: Any, where: str, keys: Sequence[str], error: ErrorFactory, rng: EntryRange
-) -> dict[str, float]:
+def _num_dict(x: Any, where: str, keys: Sequence[str], error: ErrorFactory, rng: EntryRange) -> dict[str, float]:
     if not isinstance(x, Mapping):
         raise error(f"{where}: expected a table keyed by group ({', '.join(keys)})")
     out: dict[str, float] = {}
@@ -385,9 +385,7 @@ def entries_from_mapping(e: Any, where: str = "entries", error: ErrorFactory = R
             e["spring_spacing_m"], f"{where}.spring_spacing_m", g_all, error, SPRING_SPACING_M
         )
     if "axle_rating_kg" in e:
-        kw["axle_rating_kg"] = _num_dict(
-            e["axle_rating_kg"], f"{where}.axle_rating_kg", g_all, error, AXLE_RATING_KG
-        )
+        kw["axle_rating_kg"] = _num_dict(e["axle_rating_kg"], f"{where}.axle_rating_kg", g_all, error, AXLE_RATING_KG)
     cap = e.get("front_axle_capacity_kg")
     if cap is not None:
         kw["front_axle_capacity_kg"] = FRONT_AXLE_CAPACITY_KG.check(cap, f"{where}.front_axle_capacity_kg", error)
@@ -531,9 +529,9 @@ def recording_from_dict(d: Mapping[str, Any], source: str = "recording") -> Reco
                         hi=AXLE_SPACING_RANGE_M[1],
                         unit="m",
                     ),
-                    behind_front_m=_opt_m(a.get("behind_front_m"), f"{aw}.behind_front_m"),
+                    behind_front_m=_opt_m(a.get("behind_front_m"), f"{aw}.behind_front_m", BEHIND_FRONT_RANGE_M),
                     behind_front_precision_m=_opt_m(
-                        a.get("behind_front_precision_m"), f"{aw}.behind_front_precision_m"
+                        a.get("behind_front_precision_m"), f"{aw}.behind_front_precision_m", BEHIND_FRONT_RANGE_M
                     ),
                 )
             )

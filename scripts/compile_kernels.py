@@ -1,5 +1,5 @@
 """Compile the roll model's numba kernels into their cache where they are stale (`make venv` runs this, so
-that the first inspection of a fresh checkout does not wait ~30 s for them)."""
+that the first inspection of a fresh checkout does not wait ~40 s for them)."""
 
 from __future__ import annotations
 
@@ -15,5 +15,5 @@ from model.vehicle import load_vehicle_toml  # noqa: E402
 
 if __name__ == "__main__":
     if not kernels_compiled():
-        print("compiling the roll model's kernels (numba, about 30 s once per checkout) ...", flush=True)
+        print("compiling the roll model's kernels (numba, about 40 s once per checkout) ...", flush=True)
         compile_kernels(load_vehicle_toml(ROOT / "config" / "vehicles" / "test1.toml"))

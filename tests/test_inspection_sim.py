@@ -290,15 +290,12 @@ def test_trailer_cg_height_within_2_percent_where_the_operator_entered_the_truth
     err = entered.zs3_model_m / true_zs3 - 1
     assert abs(err) <= 0.02, (name, err, as_run)
     # the station's procedure stops with the front axle on the pads before the drive axles cross the strip: the
-    # strip's timing cannot measure the wheelbase across that stop; the pads can, where the port knows where they
-    # are (HardwareDeckPort strip_to_scale_m), else the typical one is used and the result says so
+    # strip's timing cannot measure the wheelbase across that stop; the pads do (open_station gives the port
+    # where they are, HardwareDeckPort strip_to_scale_m)
     wb = summary["analysis"]["parameters"]["tractor_wheelbase"]
-    if wb["source"] == "measured":
-        assert wb["value"] == pytest.approx(L, abs=0.03), (name, wb["value"], L)
-        assert wb["precision_rel"] * wb["value"] < 0.1
-    else:
-        assert wb["source"] == "default"
-        assert any("wheelbase not measured" in n for n in summary["analysis"]["notes"])
+    assert wb["source"] == "measured", (name, wb)
+    assert wb["value"] == pytest.approx(L, abs=0.03), (name, wb["value"], L)
+    assert wb["precision_rel"] * wb["value"] < 0.1
 
 
 CHILD = textwrap.dedent(
