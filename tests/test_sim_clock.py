@@ -136,9 +136,9 @@ def _slow_host(ses: Any) -> None:
     def lag(_sample: object) -> None:
         n = next(count)
         if n % 7 == 0:
-            time.sleep(0.003)
+            time.sleep(0.001)  # the thread gives the others the host: they run in another order
         elif n % 3 == 0:
-            time.sleep(0.0005)
+            time.sleep(0.0002)
 
     ses.hw.inclinometer.add_listener(lag)
     ses.hw.loadcells.add_listener(lag)
