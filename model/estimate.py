@@ -179,7 +179,8 @@ def _wheelbase(entries: OperatorEntries, measured: tuple[float, float] | None, b
         rule = f"typical {L:.1f} +/- {prec:.1f} m"
         b.notes.append(
             f"tractor wheelbase not measured ({why}): the typical {L:.1f} +/- {prec:.1f} m splits the fifth-wheel "
-            "load; enter it (tractor_wheelbase_m, front axle to the drive group's centre) to narrow the interval"
+            "load; enter it (tractor_wheelbase_m: from the front axle, the steer group's centre with twin steer, to"
+            " the drive group's centre) to narrow the interval"
         )
     b.put("tractor_wheelbase", float(L), "m", src, "3.3", rule, precision_rel=prec / L)
     return float(L), float(prec)

@@ -115,7 +115,7 @@ class OperatorEntries:
     tractor_size: str = "large"  # "small" | "large": sets the tractor rear sprung mass constant
     trailer_width: str = "wide"  # "wide" (102 in) | "8ft"
     fifth_wheel_ahead_m: float | None = None  # kingpin ahead of the tractor rear group's centre (blank: typical)
-    tractor_wheelbase_m: float | None = None  # front axle to the tractor rear group's centre (blank: typical)
+    tractor_wheelbase_m: float | None = None  # front axle (twin steer: its group's centre) to the rear group's centre
     # values a supervisor knows for this vehicle (data sheet, a measurement), replacing the station's assumption:
     # symbol (a Vehicle field, SI) -> {"value": x, "source": "where it comes from", "precision_rel": optional}
     known_values: dict[str, dict[str, Any]] = field(default_factory=dict)
