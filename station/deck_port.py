@@ -260,6 +260,14 @@ class HardwareDeckPort:
         if self._outstanding > 0 and not self._awaiting and self._clock_release is _no_hold:
             self._clock_release = self._hold_clock()
 
+    def _renew_hold(self) -> None:
+        """A fresh hold for the command about to run, then the old one let go (the caller holds the lock): a hold
+        lapses after its own host time, so one held across a burst of commands must not lapse for the last."""
+        if self._clock_release is _no_hold:
+            return
+        old, self._clock_release = self._clock_release, self._hold_clock()
+        old()
+
     def _let_clock_go(self) -> None:
         """Release the clock (the caller holds the lock)."""
         release, self._clock_release = self._clock_release, _no_hold
@@ -273,6 +281,7 @@ class HardwareDeckPort:
             gen, name, value = item
             try:
                 with self._lock:
+                    self._renew_hold()
                     stale = gen != self._gen and name in ("rate", "enable")
                 if stale:
                     log.info("command %s dropped: a quick stop came after it", name)

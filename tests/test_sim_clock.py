@@ -150,21 +150,25 @@ def _slow_host(ses: Any) -> None:
 def test_the_same_scenario_gives_the_same_recording_bit_for_bit_on_a_busy_host(tmp_path: object) -> None:
     """Issue 12: given a scenario and its seed, a virtual-time run records the same data, bit for bit, however
     the host schedules the threads: the second run's station threads are made slow and uneven on purpose (and in
-    the suite the other test worker keeps the host busy)."""
+    the suite the other test worker keeps the host busy). lifts_below_max: its trailer trips the guard near lift,
+    so the quick stop, the wait for the jacks to rest and the lowering are in the comparison too."""
     from station.cli.inspect import SimSession
 
     cfg = load_station_config("config/station.toml")
     runs = []
     for n in range(2):
-        with SimSession(cfg, "test2", db=f"{tmp_path}/log{n}.db", ticket_dir=f"{tmp_path}/t{n}", on_clock=True) as ses:
+        db, tickets = f"{tmp_path}/log{n}.db", f"{tmp_path}/t{n}"
+        with SimSession(cfg, "lifts_below_max", db=db, ticket_dir=tickets, on_clock=True) as ses:
             if n == 1:
                 _slow_host(ses)
             summary = ses.run(step_timeout_s=600)
-            runs.append((summary, _recording_data(ses.inspection.recording())))
-    (s0, rec0), (s1, rec1) = runs
+            trips = [e.text for e in ses.inspection._events if e.kind == "trip"]
+            runs.append((summary, _recording_data(ses.inspection.recording()), trips))
+    (s0, rec0, trips0), (s1, rec1, trips1) = runs
     assert s0["verdict"] == s1["verdict"] and s0["analysis"]["threshold_g"] == s1["analysis"]["threshold_g"]
+    assert len(trips0) == 1 and "a wheel lifting" in trips0[0] and trips1 == trips0
     trailer = next(g for g in rec0["groups"] if g["name"] == "trailer")
-    assert len(trailer["tilt"]["t_s"]) > 1000
+    assert len(trailer["tilt"]["t_s"]) > 500
     for g0, g1 in zip(rec0["groups"], rec1["groups"], strict=True):
         assert g0 == g1, f"{g0['name']}: the recordings differ"
     assert rec0 == rec1
