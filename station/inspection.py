@@ -643,7 +643,8 @@ class Inspection:
         if not g.attempts:
             self._begin_attempt(g, self._tilt_t.get(TiltPhase.UP, t_end))
         a = g.attempts[-1]
-        trip = self.fault.cause.value if self.fault is not None and TiltPhase.TRIP in self._tilt_t else None
+        # the trip kept on the group (the latched fault may be acknowledged already when the tilt is built at level)
+        trip = g.ended_by.value if g.ended_by is not None and TiltPhase.TRIP in self._tilt_t else None
         a.update(t_end_s=t_end, ended_by=f"trip: {trip}" if trip else "completed", used=used, reason=reason)
         self._log_attempts(g)
 
