@@ -18,7 +18,7 @@ from station.log.db import LogError
 from station.sequencer import State
 from tests.test_faults_sim import Station, wait
 from tests.test_log_recovery import _lock_by_another_process
-from tests.test_sequencer import FRONT, TRACTOR, TRAILER, FakeDeck, make_inspection, tilt_group, to_ready
+from tests.test_sequencer import TRAILER, FakeDeck, make_inspection, tilt_group, to_ready, to_tractor_ready
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -129,11 +129,7 @@ def test_an_abort_whose_samples_cannot_be_flushed_records_the_loss(deck: FakeDec
     store = _Log()
     insp = make_inspection(deck, sink=_FailingFlushSink(), log_store=store)
     try:
-        insp.start("A1", "tractor-semitrailer", "op")
-        to_ready(deck, insp, FRONT)
-        insp.weigh()
-        insp.next_group()
-        to_ready(deck, insp, TRACTOR)
+        to_tractor_ready(deck, insp)
         insp.tilt()
         deck.step(80)
         insp.abort("driver asked to stop")
@@ -158,11 +154,7 @@ def test_a_verdict_waits_for_its_record_closed(deck: FakeDeck) -> None:
     store = _Log()
     insp = make_inspection(deck, analyse=AnalysisDouble(), log_store=store)
     try:
-        insp.start("A1", "tractor-semitrailer", "op")
-        to_ready(deck, insp, FRONT)
-        insp.weigh()
-        insp.next_group()
-        to_ready(deck, insp, TRACTOR)
+        to_tractor_ready(deck, insp)
         tilt_group(deck, insp)
         insp.next_group()
         to_ready(deck, insp, TRAILER)

@@ -236,6 +236,15 @@ def to_ready(deck: FakeDeck, insp: Inspection, group: Group) -> None:
     deck.step_until(lambda: insp.state is State.READY)
 
 
+def to_tractor_ready(deck: FakeDeck, insp: Inspection) -> None:
+    """Start, weigh the front axle, and bring the tractor's rear group to standstill on the scale."""
+    insp.start("A1", "tractor-semitrailer", "op")
+    to_ready(deck, insp, FRONT)
+    insp.weigh()
+    insp.next_group()
+    to_ready(deck, insp, TRACTOR)
+
+
 def tilt_group(deck: FakeDeck, insp: Inspection) -> None:
     insp.tilt()
     assert insp.state is State.TILTING
@@ -427,11 +436,7 @@ def test_operator_lower_during_tilt_ends_the_tilt_early(deck: FakeDeck, insp: In
 
 
 def test_abort_during_tilt_lowers_first_and_records_the_reason(deck: FakeDeck, insp: Inspection) -> None:
-    insp.start("A1", "tractor-semitrailer", "op")
-    to_ready(deck, insp, FRONT)
-    insp.weigh()
-    insp.next_group()
-    to_ready(deck, insp, TRACTOR)
+    to_tractor_ready(deck, insp)
     insp.tilt()
     deck.step(80)
     insp.abort("driver asked to stop")
